@@ -1,0 +1,1 @@
+"""frischd: the daemon hosting named estimator sessions over zenoh."""

@@ -1,0 +1,443 @@
+"""frischd: many named estimator sessions behind one zenoh session.
+
+Data flow: publisher -> zenoh -> the one wildcard samples subscriber (a zenoh
+thread) -> decode and validate -> session lock -> ``estimator.update`` ->
+throttled publication by the publisher thread. Queries read a consistent copy
+of the estimate under the same lock. One ``**`` queryable per channel serves
+every session (1000 per-session queryables measured 20x slower here).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from typing import Any
+
+import zenoh
+
+import estimators
+import wire
+
+from . import logs
+from .config import DaemonConfig
+from .session import Session
+
+ORDER_KEYS = ("na", "nb", "n_zeta", "l", "n_inputs", "order")
+WIDTH_KEYS = ("n",)
+WINDOW_KEYS = ("m",)
+
+
+class DaemonError(Exception):
+    def __init__(self, code: str, message: str) -> None:
+        super().__init__(message)
+        self.code = code
+        self.message = message
+
+
+class Daemon:
+    """The daemon's state and zenoh entities. ``start()``, then ``stop()``."""
+
+    def __init__(self, config: DaemonConfig) -> None:
+        config.validate()
+        self.cfg = config
+        self.prefix = config.prefix
+        self.sessions: dict[str, Session] = {}
+        self._by_samples_key: dict[str, Session] = {}
+        self._reg_lock = threading.RLock()
+        self._owns = [zenoh.KeyExpr(f"{self.prefix}/{o}") for o in config.owns]
+        self.counters: dict[str, Any] = {
+            "messages": 0, "samples": 0, "queries": 0, "publications": 0,
+            "errors": 0, "creates": 0, "deletes": 0,
+        }
+        self.error_codes: dict[str, int] = {}
+        self.started = time.time()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.zsession: zenoh.Session | None = None
+        self._entities: list[Any] = []
+        self.hooks_after_start: list = []   # callables(daemon) run at the end of start()
+        self.hooks_before_stop: list = []   # callables(daemon) run first in stop()
+
+    # ================================================================ lifecycle
+    def start(self) -> Daemon:
+        logs.set_level(self.cfg.log_level)
+        z = zenoh.open(self.cfg.zenoh_config())
+        self.zsession = z
+        p = self.prefix
+        self._entities = [
+            z.declare_subscriber(wire.channel_key(p, "**", "samples"), self._on_samples),
+            z.declare_queryable(wire.channel_key(p, "**", "estimate"), self._on_estimate),
+            z.declare_queryable(wire.channel_key(p, "**", "create"), self._guard(self._on_create)),
+            z.declare_queryable(wire.channel_key(p, "**", "delete"), self._guard(self._on_delete)),
+            z.declare_queryable(wire.channel_key(p, "**", "reset"), self._guard(self._on_reset)),
+            z.declare_queryable(wire.channel_key(p, "**", "config"), self._guard(self._on_config)),
+            z.declare_queryable(wire.channel_key(p, "**", "stats"), self._guard(self._on_stats)),
+            z.declare_queryable(wire.daemon_key(p, self.cfg.id, "status"),
+                                self._guard(self._on_status)),
+            z.liveliness().declare_token(wire.daemon_key(p, self.cfg.id, "alive")),
+        ]
+        if self.cfg.publish_interval > 0:
+            t = threading.Thread(target=self._publish_loop, name="frischd-publish", daemon=True)
+            t.start()
+            self._threads.append(t)
+        for hook in self.hooks_after_start:
+            hook(self)
+        logs.log("daemon_started", id=self.cfg.id, mode=self.cfg.mode,
+                 listen=",".join(self.cfg.listen), connect=",".join(self.cfg.connect),
+                 prefix=p, owns=",".join(self.cfg.owns))
+        return self
+
+    def stop(self) -> None:
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        for hook in self.hooks_before_stop:
+            try:
+                hook(self)
+            except Exception as exc:  # a failing hook must not keep the daemon up
+                logs.log("stop_hook_failed", "error", message=str(exc))
+        for t in self._threads:
+            t.join(timeout=2.0)
+        for ent in reversed(self._entities):
+            try:
+                ent.undeclare()
+            except Exception:
+                pass
+        self._entities = []
+        if self.zsession is not None:
+            self.zsession.close()
+            self.zsession = None
+        logs.log("daemon_stopped", id=self.cfg.id)
+
+    def __enter__(self) -> Daemon:
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+    # ================================================================ registry
+    def owns(self, name: str) -> bool:
+        ke = zenoh.KeyExpr(f"{self.prefix}/{name}")
+        return any(o.includes(ke) for o in self._owns)
+
+    def add_session(self, name: str, kind: str, config: dict[str, Any]) -> Session:
+        """Create (validated); raises DaemonError. Also used by snapshot restore."""
+        try:
+            wire.check_name(name)
+        except ValueError as exc:
+            raise DaemonError("bad_name", str(exc)) from None
+        self._check_limits(config)
+        try:
+            est = estimators.create(kind, **config)
+        except estimators.EstimatorError as exc:
+            raise DaemonError(exc.code, str(exc)) from None
+        except TypeError as exc:
+            raise DaemonError("invalid_config", str(exc)) from None
+        if est.width > self.cfg.limits.max_width:
+            raise DaemonError("limit_exceeded",
+                              f"row width {est.width} exceeds max_width "
+                              f"{self.cfg.limits.max_width}")
+        return self.insert_session(name, est)
+
+    def insert_session(self, name: str, est: estimators.Estimator) -> Session:
+        lim = self.cfg.limits
+        with self._reg_lock:
+            if name in self.sessions:
+                raise DaemonError("exists", f"session {name!r} exists")
+            if len(self.sessions) >= lim.max_sessions:
+                raise DaemonError("limit_exceeded",
+                                  f"daemon holds max_sessions={lim.max_sessions} sessions")
+            sess = Session(name, est, history=self.cfg.history,
+                           max_publishers=lim.max_publishers_per_session)
+            self.sessions[name] = sess
+            self._by_samples_key[wire.channel_key(self.prefix, name, "samples")] = sess
+            self.counters["creates"] += 1
+        return sess
+
+    def remove_session(self, name: str) -> Session:
+        with self._reg_lock:
+            sess = self.sessions.pop(name, None)
+            if sess is None:
+                raise DaemonError("unknown_session", f"no session {name!r}")
+            self._by_samples_key.pop(wire.channel_key(self.prefix, name, "samples"), None)
+            self.counters["deletes"] += 1
+        return sess
+
+    def _check_limits(self, config: dict[str, Any]) -> None:
+        lim = self.cfg.limits
+        if not isinstance(config, dict):
+            raise DaemonError("invalid_config", "config must be a map")
+        for keys, cap, what in ((ORDER_KEYS, lim.max_order, "max_order"),
+                                (WIDTH_KEYS, lim.max_width, "max_width"),
+                                (WINDOW_KEYS, lim.max_window, "max_window")):
+            for k in keys:
+                v = config.get(k)
+                if isinstance(v, (int, float)) and not isinstance(v, bool) and v > cap:
+                    raise DaemonError("limit_exceeded", f"{k}={v} exceeds {what}={cap}")
+
+    def matching(self, key_expr: str, channel: str) -> list[Session]:
+        """Sessions whose ``<prefix>/<name>/@<channel>`` intersects ``key_expr``."""
+        found = wire.split_channel_key(self.prefix, key_expr)
+        if found is not None and found[1] == channel and not any(c in found[0] for c in "*$"):
+            s = self.sessions.get(found[0])
+            return [s] if s is not None else []
+        qke = zenoh.KeyExpr(key_expr)
+        with self._reg_lock:
+            candidates = list(self.sessions.values())
+        return [s for s in candidates
+                if qke.intersects(zenoh.KeyExpr(wire.channel_key(self.prefix, s.name, channel)))]
+
+    # ================================================================ samples
+    def _on_samples(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        sess = self._by_samples_key.get(key)
+        c = self.counters
+        c["messages"] += 1
+        try:
+            if sess is None:
+                found = wire.split_channel_key(self.prefix, key)
+                name = found[0] if found else key
+                if not self.owns(name):
+                    c["messages"] -= 1      # another daemon's session: not ours to count
+                    return
+                self._count_error("unknown_session")
+                logs.log("bad_samples", "warn", limit_key=(name, "unknown_session"),
+                         session=name, code="unknown_session", message="no such session")
+                return
+            payload = sample.payload.to_bytes()
+            lim = self.cfg.limits
+            if len(payload) > lim.max_payload_bytes:
+                raise wire.WireError("too_large", f"payload of {len(payload)} bytes exceeds "
+                                                  f"max_payload_bytes={lim.max_payload_bytes}")
+            rows, pub, seq = wire.decode_samples(payload, max_rows=lim.max_rows_per_message,
+                                                 max_cols=lim.max_width)
+            accepted, code = sess.ingest(rows, pub, seq)
+            if code is not None:
+                self._count_error(code)
+                logs.log("bad_samples", "warn", limit_key=(sess.name, code), session=sess.name,
+                         code=code, rows=rows.shape[0], pub=pub)
+            else:
+                c["samples"] += accepted
+        except wire.WireError as exc:
+            sess.count_error(exc.code)
+            self._count_error(exc.code)
+            logs.log("bad_samples", "warn", limit_key=(sess.name, exc.code), session=sess.name,
+                     code=exc.code, message=exc.message)
+        except Exception as exc:  # never let a callback die
+            self._count_error("internal")
+            logs.log("internal_error", "error", session=getattr(sess, "name", None),
+                     code="internal", message=repr(exc), trace=traceback.format_exc(limit=3))
+
+    def _count_error(self, code: str) -> None:
+        self.counters["errors"] += 1
+        self.error_codes[code] = self.error_codes.get(code, 0) + 1
+
+    # ================================================================ queries
+    def _guard(self, handler):
+        """Wrap a lifecycle handler: DaemonError -> reply_err with its code."""
+
+        def run(query: zenoh.Query) -> None:
+            self.counters["queries"] += 1
+            with query:
+                try:
+                    handler(query)
+                except DaemonError as exc:
+                    self._reply_err(query, exc.code, exc.message)
+                except wire.WireError as exc:
+                    self._reply_err(query, exc.code, exc.message)
+                except Exception as exc:
+                    self._count_error("internal")
+                    logs.log("internal_error", "error", code="internal", message=repr(exc),
+                             key=str(query.key_expr), trace=traceback.format_exc(limit=3))
+                    self._reply_err(query, "internal", repr(exc))
+
+        return run
+
+    def _reply_err(self, query: zenoh.Query, code: str, message: str) -> None:
+        self._count_error(code)
+        logs.log("request_error", "warn", limit_key=(str(query.key_expr), code),
+                 key=str(query.key_expr), code=code, message=message)
+        query.reply_err(wire.encode_error(code, message))
+
+    def _concrete_name(self, query: zenoh.Query, channel: str) -> str | None:
+        """Name addressed by a lifecycle query, or None when another daemon owns it."""
+        key = str(query.key_expr)
+        found = wire.split_channel_key(self.prefix, key)
+        if found is None or found[1] != channel:
+            raise DaemonError("bad_name", f"cannot parse a session name from {key!r}")
+        name = found[0]
+        try:
+            wire.check_name(name)
+        except ValueError as exc:
+            raise DaemonError("bad_name", str(exc)) from None
+        if not self.owns(name):
+            return None
+        return name
+
+    def _payload(self, query: zenoh.Query) -> dict[str, Any]:
+        if query.payload is None:
+            return {}
+        raw = query.payload.to_bytes()
+        if len(raw) > self.cfg.limits.max_payload_bytes:
+            raise DaemonError("too_large", f"payload of {len(raw)} bytes exceeds "
+                                           f"max_payload_bytes={self.cfg.limits.max_payload_bytes}")
+        if not raw:
+            return {}
+        obj = wire.decode(raw)
+        if not isinstance(obj, dict):
+            raise DaemonError("bad_payload", "request payload must be a map")
+        return obj
+
+    def _on_create(self, query: zenoh.Query) -> None:
+        name = self._concrete_name(query, "create")
+        if name is None:
+            return
+        req = self._payload(query)
+        kind = req.get("kind")
+        if not isinstance(kind, str):
+            raise DaemonError("invalid_config", "kind: required (a string)")
+        config = req.get("config", {})
+        if not isinstance(config, dict):
+            raise DaemonError("invalid_config", "config must be a map")
+        existing = self.sessions.get(name)
+        if existing is not None and req.get("exist_ok"):
+            normalized = estimators.create(kind, **config).config.to_dict()
+            if existing.kind == kind and existing.estimator.config.to_dict() == normalized:
+                self._reply(query, name, "create", self._describe(existing, created=False))
+                return
+        sess = self.add_session(name, kind, config)
+        logs.log("session_created", session=name, kind=kind)
+        self._reply(query, name, "create", self._describe(sess, created=True))
+
+    def _describe(self, sess: Session, **extra: Any) -> dict[str, Any]:
+        return {"v": wire.VERSION, "name": sess.name, "kind": sess.kind,
+                "config": sess.estimator.config.to_dict(), "daemon": self.cfg.id,
+                "created_at": sess.created, **extra}
+
+    def _on_delete(self, query: zenoh.Query) -> None:
+        name = self._concrete_name(query, "delete")
+        if name is None:
+            return
+        sess = self.remove_session(name)
+        logs.log("session_deleted", session=name)
+        self._reply(query, name, "delete", {"v": wire.VERSION, "name": name, "deleted": True,
+                                            "samples": sess.estimator.samples})
+
+    def _on_reset(self, query: zenoh.Query) -> None:
+        name = self._concrete_name(query, "reset")
+        if name is None:
+            return
+        sess = self.sessions.get(name)
+        if sess is None:
+            raise DaemonError("unknown_session", f"no session {name!r}")
+        sess.reset()
+        logs.log("session_reset", session=name)
+        self._reply(query, name, "reset", {"v": wire.VERSION, "name": name, "reset": True})
+
+    def _on_config(self, query: zenoh.Query) -> None:
+        key = str(query.key_expr)
+        for sess in self.matching(key, "config"):
+            self._reply(query, sess.name, "config", self._describe(sess))
+
+    def _on_stats(self, query: zenoh.Query) -> None:
+        key = str(query.key_expr)
+        for sess in self.matching(key, "stats"):
+            with sess.lock:
+                info = sess.stream_info()
+                samples = sess.estimator.samples
+            self._reply(query, sess.name, "stats", {"v": wire.VERSION, "name": sess.name,
+                                                    "kind": sess.kind, "samples": samples,
+                                                    "stream": info, "daemon": self.cfg.id})
+
+    def _reply(self, query: zenoh.Query, name: str, channel: str, body: dict[str, Any]) -> None:
+        query.reply(wire.channel_key(self.prefix, name, channel), wire.encode(body))
+
+    def _on_estimate(self, query: zenoh.Query) -> None:
+        self.counters["queries"] += 1
+        with query:
+            try:
+                key = str(query.key_expr)
+                params = query.parameters
+                history = _int_param(params, "history", 0)
+                for sess in self.matching(key, "estimate"):
+                    body = self.estimate_body(sess, history=history)
+                    self._reply(query, sess.name, "estimate", body)
+            except DaemonError as exc:
+                self._reply_err(query, exc.code, exc.message)
+            except Exception as exc:
+                self._count_error("internal")
+                logs.log("internal_error", "error", code="internal", message=repr(exc),
+                         trace=traceback.format_exc(limit=3))
+                self._reply_err(query, "internal", repr(exc))
+
+    def estimate_body(self, sess: Session, history: int = 0) -> dict[str, Any]:
+        with sess.lock:
+            est = sess.snapshot_estimate()
+            hist = list(sess.history)[-history:] if history > 0 else None
+        body = {"v": wire.VERSION, "name": sess.name, "kind": sess.kind,
+                "daemon": self.cfg.id, "time": time.time(), "estimate": est}
+        if hist is not None:
+            body["history"] = hist
+        return body
+
+    def status(self) -> dict[str, Any]:
+        now = time.time()
+        with self._reg_lock:
+            n_sessions = len(self.sessions)
+        return {
+            "v": wire.VERSION, "id": self.cfg.id, "mode": self.cfg.mode, "prefix": self.prefix,
+            "owns": list(self.cfg.owns), "uptime": now - self.started, "sessions": n_sessions,
+            "counters": dict(self.counters), "error_codes": dict(self.error_codes),
+            "limits": self.cfg.to_dict()["limits"], "time": now,
+        }
+
+    def _on_status(self, query: zenoh.Query) -> None:
+        query.reply(wire.daemon_key(self.prefix, self.cfg.id, "status"),
+                    wire.encode(self.status()))
+
+    # ================================================================ publish
+    def _publish_loop(self) -> None:
+        interval = max(self.cfg.publish_interval, 1.0 / self.cfg.limits.max_publish_rate)
+        z = self.zsession
+        while not self._stop.wait(interval):
+            with self._reg_lock:
+                sessions = list(self.sessions.values())
+            for sess in sessions:
+                if sess.version == sess.published_version or self._stop.is_set():
+                    continue
+                try:
+                    body = self.estimate_body(sess)
+                    sess.published_version = body["estimate"]["stream"]["version"]
+                    if self.cfg.history:
+                        with sess.lock:
+                            sess.history.append({"time": body["time"],
+                                                 "estimate": _without_stream(body["estimate"])})
+                    z.put(wire.channel_key(self.prefix, sess.name, "estimate"),
+                          wire.encode(body))
+                    self.counters["publications"] += 1
+                except Exception as exc:
+                    self._count_error("internal")
+                    logs.log("publish_failed", "error", limit_key=(sess.name,),
+                             session=sess.name, code="internal", message=repr(exc))
+
+
+def _without_stream(est: dict[str, Any]) -> dict[str, Any]:
+    out = dict(est)
+    stream = out.pop("stream", None)
+    if stream:
+        out["stream_samples"] = stream.get("samples")
+    return out
+
+
+def _int_param(params: Any, name: str, default: int) -> int:
+    try:
+        value = params.get(name)
+    except Exception:
+        value = None
+    if value in (None, ""):
+        return default
+    try:
+        return max(0, int(value))
+    except ValueError:
+        raise DaemonError("bad_parameter", f"{name} must be an integer, got {value!r}") from None
