@@ -1,0 +1,263 @@
+"""Frisch-scheme solution set of a covariance matrix, vectorised over a stack.
+
+References
+----------
+[BBRF] Massaroli, Miyagusuku, Califano, Faragasso, Yamashita, Asama, "A Novel
+       Recursive Linear Estimator Based on the Frisch Scheme" (the BBRF paper,
+       ``papers/bbrf-bounding-box-recursive-frisch.txt``).
+[GDS]  Guidorzi, Diversi, Soverini, "Some Issues on Errors-in-Variables
+       Identification", Part I (``papers/frisch-scheme-eiv-guidorzi-diversi-soverini.txt``).
+
+For a positive definite sample covariance ``Sigma`` (n variables) the Frisch
+scheme admits every diagonal noise covariance ``D >= 0`` with ``Sigma - D >= 0``
+singular [GDS eq. 20-21]. Its n "corner" solutions are the ordinary least
+squares (OLS) regressions, one per variable taken as the noisy one:
+
+* the maximal admissible noise variance of variable j is
+  ``sigma_j^2 = det Sigma / det Sigma_j`` [BBRF eq. 6, 10]. By the cofactor
+  formula for the inverse, ``det Sigma_j / det Sigma = (Sigma^-1)_jj``, so
+  ``sigma_j^2 = 1 / (Sigma^-1)_jj``;
+* the OLS vertex j spans ``null(Sigma - sigma_j^2 e_j e_j^T)`` [BBRF eq. 10].
+  With ``P = Sigma^-1``: ``(Sigma - e_j e_j^T / P_jj) P e_j = e_j - e_j = 0``, so
+  the vertex is column j of ``P``, normalised so that the chosen coefficient
+  (``normalize``, default the last) equals 1.
+
+So one factorisation of ``Sigma`` gives all n vertices (the paper's literal
+formulation needs n determinant ratios and n SVD null spaces, O(n^4); see
+:func:`reference_vertices`).
+
+The simplex volume [BBRF eq. 8] ``|det [S; 1 ... 1]| / (n-1)!`` also has a
+closed form: the n full coefficient vectors ``a_j = P e_j / P_kj`` are the
+columns of ``P diag(1/P_kj)`` and, up to a row permutation, of ``[S; 1...1]``;
+hence ``det = det P / prod_j P_kj = 1 / (det Sigma prod_j P_kj)``.
+
+Kalman's test [GDS Theorem 2]: ``Maxcor_F(Sigma) = 1`` (and then the simplex of
+the n OLS solutions *is* the solution set, [GDS Theorem 3], [BBRF Theorem 1])
+when ``Sigma^-1`` is Frobenius-like (entrywise positive) after changing the
+sign of some variables, i.e. when there are signs ``s_i`` with
+``s_i s_j P_ij > 0`` for every i, j. The signs are forced by the first row
+(``s_j = sign P_0j``), so the test is one sign check of ``P``. Equivalently: all
+n vertices lie in the same open orthant. ``maxcor_margin`` is
+``min_ij s_i s_j P_ij / sqrt(P_ii P_jj)``, the smallest absolute partial
+correlation when the test passes, negative when it fails.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+__all__ = [
+    "FrischSet",
+    "SolutionSets",
+    "box_volume",
+    "frisch_set",
+    "kalman_test",
+    "reference_vertices",
+    "simplex_volume_eq8",
+    "solution_sets",
+]
+
+
+@dataclasses.dataclass
+class SolutionSets:
+    """Frisch solution sets of a stack of K covariance matrices (n variables).
+
+    Every array has the stack dimension first. Entries of a matrix that is
+    not positive definite (``ok`` false) are zeros / false and must be ignored.
+
+    ``vertices[k, j]`` is OLS vertex j of matrix k: the n-1 free coefficients
+    (the ``normalize`` one, fixed to 1, removed). ``lower``/``upper`` are the
+    simplex bounds l, u [BBRF Definition 3], ``box_volume`` the volume of the
+    simplex bounding box [BBRF Definition 4], ``simplex_volume`` eq. 8.
+    """
+
+    ok: np.ndarray               # (K,) bool: positive definite, finite
+    bounded: np.ndarray          # (K,) bool: every vertex finite (ok and P_kj != 0)
+    vertices: np.ndarray         # (K, n, n-1)
+    lower: np.ndarray            # (K, n-1)
+    upper: np.ndarray            # (K, n-1)
+    max_noise: np.ndarray        # (K, n) maximal admissible noise variances (eq. 6)
+    log_simplex_volume: np.ndarray  # (K,) natural log of eq. 8 (-inf when degenerate)
+    maxcor_one: np.ndarray       # (K,) bool, Kalman's test
+    maxcor_margin: np.ndarray    # (K,) float in [-1, 1]
+
+    @property
+    def simplex_volume(self) -> np.ndarray:
+        with np.errstate(over="ignore", under="ignore"):
+            return np.exp(self.log_simplex_volume)
+
+    @property
+    def box_volume(self) -> np.ndarray:
+        return box_volume(self.lower, self.upper)
+
+
+def free_indices(n: int, normalize: int) -> np.ndarray:
+    """Indices of the n-1 coefficients left free when ``normalize`` is fixed to 1."""
+    return np.array([i for i in range(n) if i != normalize], dtype=np.intp)
+
+
+def box_volume(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Volume of the axis-aligned box ``prod_i [lower_i, upper_i]`` [BBRF eq. 15].
+
+    Eq. 15 writes ``prod |mu_i - gamma_i|``; the absolute value would give an
+    empty intersection (some ``gamma_i > mu_i``) a positive volume, so here an
+    empty box has volume 0 (its Lebesgue measure), which keeps Theorem 3's
+    monotonicity true.
+    """
+    width = np.maximum(np.asarray(upper) - np.asarray(lower), 0.0)
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        return np.prod(width, axis=-1)
+
+
+def kalman_test(precision: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Kalman's Frobenius-like test of ``Sigma^-1`` [GDS Theorem 2].
+
+    ``precision`` is a stack (..., n, n) of inverse covariance matrices.
+    Returns ``(maxcor_one, margin)``: the test result and
+    ``min_ij s_i s_j P_ij / sqrt(P_ii P_jj)`` with ``s_j = sign(P_0j)``.
+    """
+    p = np.asarray(precision, dtype=np.float64)
+    s = np.sign(p[..., 0, :])
+    signed = p * s[..., :, None] * s[..., None, :]
+    d = np.sqrt(np.abs(np.diagonal(p, axis1=-2, axis2=-1)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        normed = signed / (d[..., :, None] * d[..., None, :])
+    margin = np.min(normed, axis=(-2, -1))
+    margin = np.where(np.isfinite(margin), margin, -1.0)
+    return margin > 0.0, margin
+
+
+def _cholesky_stack(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cholesky factors of a stack; matrices that are not positive definite get ok=False."""
+    k, n, _ = cov.shape
+    finite = np.isfinite(cov).all(axis=(1, 2))
+    work = np.where(finite[:, None, None], cov, np.eye(n))
+    try:
+        return np.linalg.cholesky(work), finite
+    except np.linalg.LinAlgError:
+        pass
+    ok = finite.copy()
+    chol = np.empty_like(work)
+    eye = np.eye(n)
+    for i in range(k):
+        try:
+            chol[i] = np.linalg.cholesky(work[i])
+        except np.linalg.LinAlgError:
+            ok[i] = False
+            chol[i] = eye
+    return chol, ok
+
+
+def solution_sets(cov: np.ndarray, normalize: int) -> SolutionSets:
+    """Frisch solution sets of a stack (K, n, n) of covariance matrices.
+
+    One Cholesky factorisation and one inverse per matrix, all matrices in
+    the same numpy calls (see the module docstring for the algebra).
+    """
+    cov = np.asarray(cov, dtype=np.float64)
+    if cov.ndim != 3 or cov.shape[1] != cov.shape[2]:
+        raise ValueError(f"need a (K, n, n) stack, got shape {cov.shape}")
+    k, n, _ = cov.shape
+    if not 0 <= normalize < n:
+        raise ValueError(f"normalize must be in [0, {n}), got {normalize}")
+    free = free_indices(n, normalize)
+    chol, ok = _cholesky_stack(cov)
+    # Symmetrise so that rounding in the two triangles cannot disagree in sign.
+    p = np.linalg.inv(np.where(ok[:, None, None], cov, np.eye(n)))
+    p = 0.5 * (p + np.swapaxes(p, 1, 2))
+    diag_p = np.diagonal(p, axis1=1, axis2=2)
+    ok &= np.isfinite(p).all(axis=(1, 2)) & (diag_p > 0).all(axis=1)
+
+    pivot = p[:, :, normalize]                        # P_jk for every vertex j
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        vertices = p[:, :, free] / pivot[:, :, None]  # row j of P = column j (symmetric)
+        max_noise = 1.0 / diag_p
+        logdet = 2.0 * np.sum(np.log(np.diagonal(chol, axis1=1, axis2=2)), axis=1)
+        log_vol = -math.lgamma(n) - logdet - np.sum(np.log(np.abs(pivot)), axis=1)
+    bounded = ok & np.isfinite(vertices).all(axis=(1, 2)) & np.isfinite(log_vol)
+    vertices = np.where(bounded[:, None, None], vertices, 0.0)
+    lower = vertices.min(axis=1)
+    upper = vertices.max(axis=1)
+    maxcor, margin = kalman_test(p)
+    maxcor &= ok
+    margin = np.where(ok, margin, -1.0)
+    return SolutionSets(
+        ok=ok,
+        bounded=bounded,
+        vertices=vertices,
+        lower=lower,
+        upper=upper,
+        max_noise=np.where(ok[:, None], max_noise, 0.0),
+        log_simplex_volume=np.where(bounded, log_vol, -np.inf),
+        maxcor_one=maxcor,
+        maxcor_margin=margin,
+    )
+
+
+@dataclasses.dataclass
+class FrischSet:
+    """Frisch solution set of one covariance matrix (see :func:`solution_sets`)."""
+
+    ok: bool
+    bounded: bool
+    vertices: np.ndarray         # (n, n-1)
+    lower: np.ndarray            # (n-1,)
+    upper: np.ndarray            # (n-1,)
+    max_noise: np.ndarray        # (n,)
+    simplex_volume: float        # eq. 8
+    box_volume: float            # eq. 15 applied to the simplex bounds
+    maxcor_one: bool
+    maxcor_margin: float
+
+
+def frisch_set(cov: np.ndarray, normalize: int) -> FrischSet:
+    """Frisch solution set of one (n, n) covariance matrix."""
+    s = solution_sets(np.asarray(cov, dtype=np.float64)[None], normalize)
+    return FrischSet(
+        ok=bool(s.ok[0]),
+        bounded=bool(s.bounded[0]),
+        vertices=s.vertices[0],
+        lower=s.lower[0],
+        upper=s.upper[0],
+        max_noise=s.max_noise[0],
+        simplex_volume=float(s.simplex_volume[0]),
+        box_volume=float(s.box_volume[0]),
+        maxcor_one=bool(s.maxcor_one[0]),
+        maxcor_margin=float(s.maxcor_margin[0]),
+    )
+
+
+# ------------------------------------------------------------------ reference
+def reference_vertices(cov: np.ndarray, normalize: int) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's literal formulation, for verification and benchmarks only.
+
+    For each j: ``sigma_j^2 = det Sigma / det Sigma_j`` [BBRF eq. 6] and the
+    vertex spans the null space of ``Sigma - sigma_j^2 e_j e_j^T`` [BBRF eq. 10],
+    taken as the right singular vector of the smallest singular value.
+    Returns ``(vertices (n, n-1), max_noise (n,))``.
+    """
+    cov = np.asarray(cov, dtype=np.float64)
+    n = cov.shape[0]
+    free = free_indices(n, normalize)
+    det = np.linalg.det(cov)
+    vertices = np.empty((n, n - 1))
+    noise = np.empty(n)
+    for j in range(n):
+        keep = free_indices(n, j)
+        noise[j] = det / np.linalg.det(cov[np.ix_(keep, keep)])
+        modified = cov.copy()
+        modified[j, j] -= noise[j]
+        a = np.linalg.svd(modified)[2][-1]
+        vertices[j] = a[free] / a[normalize]
+    return vertices, noise
+
+
+def simplex_volume_eq8(vertices: np.ndarray) -> float:
+    """Simplex volume from its vertices by the determinant of eq. 8 [BBRF]."""
+    v = np.asarray(vertices, dtype=np.float64)      # (n, n-1): one vertex per row
+    n = v.shape[0]
+    mat = np.vstack([v.T, np.ones(n)])
+    return abs(float(np.linalg.det(mat))) / math.factorial(n - 1)

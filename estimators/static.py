@@ -1,0 +1,789 @@
+"""Static Frisch-scheme estimators: kinds ``frisch`` and ``bbrf``.
+
+References
+----------
+[BBRF] Massaroli et al., "A Novel Recursive Linear Estimator Based on the
+       Frisch Scheme" (``papers/bbrf-bounding-box-recursive-frisch.txt``).
+[GDS]  Guidorzi, Diversi, Soverini, "Some Issues on Errors-in-Variables
+       Identification", Part I.
+[RFS]  Linden et al., gradient-based recursive Frisch scheme
+       (``papers/rfs-gradient-recursive-frisch.txt``), eq. 24-26 (forgetting).
+[P2]   Jain and Chlamtac, "The P^2 algorithm for dynamic calculation of
+       quantiles and histograms without storing observations", CACM 28(10),
+       1985 (streaming quantiles of the robust intersection).
+
+The relation is ``a_1 x_1 + ... + a_n x_n = 0`` [BBRF eq. 1]; one coefficient
+(``normalize``, default the last, as in the paper) is fixed to 1 and the
+estimates concern the n-1 others. The solution-set mathematics (OLS vertices,
+Kalman's Maxcor test, simplex and box volumes) is in :mod:`estimators.frisch_set`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from .base import Config, Estimator, check_bool, check_choice, check_float, check_int
+from .errors import ConfigError, RowsError
+from .frisch_set import box_volume, free_indices, frisch_set, solution_sets
+from .registry import register
+
+__all__ = [
+    "BBRF",
+    "BBRFConfig",
+    "Frisch",
+    "FrischConfig",
+    "bbrf_paper_rows",
+    "paper_alpha",
+    "paper_noise_variances",
+]
+
+#: Rows whose magnitude exceeds this would overflow x x^T sums.
+_MAX_ABS = 1e150
+
+
+# ------------------------------------------------------------------ the paper
+def paper_alpha(n: int = 3) -> np.ndarray:
+    """True free coefficients of the BBRF paper's model, generalised to n variables.
+
+    [BBRF Sec. IV]: ``1.5 x_1 + 1.2 x_2 + x_3 = 0``. For n variables this uses
+    ``alpha_i = 1.5 * 0.8^(i-1)`` (i = 1..n-1), which is (1.5, 1.2) for n = 3,
+    with the last coefficient normalised to 1.
+    """
+    return 1.5 * 0.8 ** np.arange(n - 1)
+
+
+def paper_noise_variances(n: int = 3, delta: float = 0.3) -> list[float]:
+    """The paper's noise variances ``delta * var(x_i)`` [BBRF Sec. IV].
+
+    ``x_1..x_{n-1}`` have unit variance and ``x_n = -sum alpha_i x_i`` has
+    variance ``sum alpha_i^2`` (3.69 for n = 3). Usable as ``noise_cov``.
+    """
+    a = paper_alpha(n)
+    return [float(delta)] * (n - 1) + [float(delta * (a @ a))]
+
+
+def bbrf_paper_rows(n_rows: int, rng: np.random.Generator, delta: float = 0.3,
+                    noise: bool = True, n: int = 3) -> np.ndarray:
+    """Rows of the BBRF paper's experiment [BBRF Sec. IV].
+
+    ``x_1..x_{n-1} ~ N(0, 1)`` independent, ``x_n = -(alpha . x_{1:n-1})`` with
+    :func:`paper_alpha` (alpha = (1.5, 1.2) for n = 3). With ``noise`` true,
+    independent Gaussian measurement noise of variance ``delta * var(x_i)`` is
+    added to every variable (real noise). With ``noise`` false the rows are
+    exact; the paper then adds ``diag(paper_noise_variances)`` to every window
+    covariance analytically (config ``noise_cov`` of ``bbrf``).
+    """
+    n_rows = int(n_rows)
+    if n < 2:
+        raise ValueError("n must be >= 2")
+    a = paper_alpha(n)
+    free = rng.standard_normal((n_rows, n - 1))
+    rows = np.empty((n_rows, n))
+    rows[:, : n - 1] = free
+    rows[:, n - 1] = -(free @ a)
+    if noise:
+        sd = np.sqrt(np.asarray(paper_noise_variances(n, delta)))
+        rows += rng.standard_normal((n_rows, n)) * sd
+    return rows
+
+
+# -------------------------------------------------------------- config checks
+def _check_normalize(value: Any, n: int) -> int:
+    if value is None:
+        return n - 1
+    k = check_int("normalize", value, lo=-n, hi=n - 1)
+    return k % n
+
+
+def _check_noise_cov(value: Any, n: int) -> tuple | None:
+    """Known noise covariance: an n x n symmetric PSD matrix or its diagonal."""
+    if value is None:
+        return None
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ConfigError("noise_cov", "must be a list of numbers or an n x n matrix") from None
+    if not np.isfinite(arr).all():
+        raise ConfigError("noise_cov", "must be finite")
+    if arr.shape == (n,):
+        if (arr < 0).any():
+            raise ConfigError("noise_cov", "variances must be >= 0")
+        return tuple(float(v) for v in arr)
+    if arr.shape == (n, n):
+        scale = max(float(np.abs(arr).max()), 1e-300)
+        if np.abs(arr - arr.T).max() > 1e-12 * scale:
+            raise ConfigError("noise_cov", "matrix must be symmetric")
+        if np.linalg.eigvalsh(arr).min() < -1e-12 * scale:
+            raise ConfigError("noise_cov", "matrix must be positive semidefinite")
+        return tuple(tuple(float(v) for v in row) for row in arr)
+    raise ConfigError("noise_cov", f"must have length {n} or shape {n}x{n}, got {arr.shape}")
+
+
+def _noise_matrix(noise_cov: tuple | None, n: int) -> np.ndarray | None:
+    if noise_cov is None:
+        return None
+    arr = np.asarray(noise_cov, dtype=np.float64)
+    return np.diag(arr) if arr.ndim == 1 else arr
+
+
+def _check_magnitude(x: np.ndarray) -> None:
+    if np.abs(x).max() > _MAX_ABS:
+        raise RowsError(f"|x| > {_MAX_ABS:g} would overflow the covariance", code="degenerate")
+
+
+def _field(default: Any, doc: str) -> Any:
+    return dataclasses.field(default=default, metadata={"doc": doc})
+
+
+# ------------------------------------------------------------ weighted moments
+def _moments_update(weight: float, mean: np.ndarray, scatter: np.ndarray, x: np.ndarray,
+                    lam: float, demean: bool) -> tuple[float, np.ndarray, np.ndarray]:
+    """Exponentially weighted moments after a batch ``x`` [RFS eq. 24-26].
+
+    Row i of the stream has weight ``beta_i = lam^(k-i)`` at time k [RFS eq. 24];
+    the normalised-gain recursion [RFS eq. 25-26]
+    ``Sigma_k = Sigma_{k-1} + gamma_k (x_k x_k^T - Sigma_{k-1})``,
+    ``gamma_k = gamma_{k-1} / (lam + gamma_{k-1})`` (``gamma_1 = 1``) is the
+    weighted mean ``Sigma_k = sum beta_i x_i x_i^T / sum beta_i`` with
+    ``gamma_k = 1 / sum beta_i``, which is what is stored: ``weight = sum beta``,
+    ``scatter = sum beta x x^T`` (about zero) or, with ``demean``, the weighted
+    scatter about the weighted mean, merged batch-wise (Chan et al.) so that
+    a large offset does not cancel catastrophically.
+    """
+    r = x.shape[0]
+    if lam == 1.0:
+        w = np.ones(r)
+        decay = 1.0
+    else:
+        w = lam ** np.arange(r - 1, -1, -1, dtype=np.float64)
+        decay = lam**r
+    wb = float(w.sum())
+    old_w = decay * weight
+    new_w = old_w + wb
+    xw = x * w[:, None]
+    mean_b = xw.sum(axis=0) / wb
+    if demean:
+        xc = x - mean_b
+        scat_b = (xc * w[:, None]).T @ xc
+        delta = mean_b - mean
+        new_scatter = decay * scatter + scat_b + (old_w * wb / new_w) * np.outer(delta, delta)
+    else:
+        new_scatter = decay * scatter + xw.T @ x
+    new_mean = mean + (wb / new_w) * (mean_b - mean)
+    return new_w, new_mean, new_scatter
+
+
+# ----------------------------------------------------------------- P^2 sketch
+def _p2_init(probs: np.ndarray) -> dict[str, Any]:
+    s = probs.shape[0]
+    return {
+        "q": np.zeros((s, 5)),
+        "pos": np.zeros((s, 5)),
+        "want": np.zeros((s, 5)),
+        "count": 0,
+    }
+
+
+def _p2_increments(probs: np.ndarray) -> np.ndarray:
+    p = probs[:, None]
+    return np.hstack([np.zeros_like(p), p / 2, p, (1 + p) / 2, np.ones_like(p)])
+
+
+def _p2_feed(sketch: dict[str, Any], probs: np.ndarray, obs: np.ndarray) -> dict[str, Any]:
+    """Feed observations ``obs`` (T, S), one per stream, to S P^2 sketches [P2].
+
+    Each stream keeps five markers (heights ``q``, positions ``pos``, desired
+    positions ``want``); the middle marker estimates the quantile ``probs``.
+    Bounded memory, deterministic and order-dependent only through the
+    sequence of observations (so any split of the stream gives the same
+    sketch). Returns a new sketch; the input is not modified.
+    """
+    q = sketch["q"].copy()
+    pos = sketch["pos"].copy()
+    want = sketch["want"].copy()
+    count = int(sketch["count"])
+    inc = _p2_increments(probs)
+    rows = np.arange(q.shape[0])
+    cells = np.arange(5)[None, :]
+    for x in obs:
+        if count < 5:
+            q[:, count] = x
+            count += 1
+            if count == 5:
+                q.sort(axis=1)
+                pos[:] = np.arange(1.0, 6.0)
+                want[:] = 1.0 + 4.0 * inc
+            continue
+        count += 1
+        k = (x[:, None] >= q[:, 1:4]).sum(axis=1)        # cell 0..3 holding x
+        q[:, 0] = np.minimum(q[:, 0], x)
+        q[:, 4] = np.maximum(q[:, 4], x)
+        pos += cells > k[:, None]
+        want += inc
+        for i in (1, 2, 3):
+            d = want[:, i] - pos[:, i]
+            up = (d >= 1.0) & (pos[:, i + 1] - pos[:, i] > 1.0)
+            down = (d <= -1.0) & (pos[:, i - 1] - pos[:, i] < -1.0)
+            move = up | down
+            if not move.any():
+                continue
+            s = np.where(up, 1.0, -1.0)
+            n_m, n_0, n_p = pos[:, i - 1], pos[:, i], pos[:, i + 1]
+            q_m, q_0, q_p = q[:, i - 1], q[:, i], q[:, i + 1]
+            parab = q_0 + s / (n_p - n_m) * ((n_0 - n_m + s) * (q_p - q_0) / (n_p - n_0)
+                                             + (n_p - n_0 - s) * (q_0 - q_m) / (n_0 - n_m))
+            j = i + s.astype(np.intp)
+            linear = q_0 + s * (q[rows, j] - q_0) / (pos[rows, j] - n_0)
+            new = np.where((q_m < parab) & (parab < q_p), parab, linear)
+            q[:, i] = np.where(move, new, q_0)
+            pos[:, i] += np.where(move, s, 0.0)
+    return {"q": q, "pos": pos, "want": want, "count": count}
+
+
+def _p2_value(sketch: dict[str, Any], probs: np.ndarray) -> np.ndarray:
+    """Current quantile estimates (exact interpolated quantiles below 5 observations)."""
+    count = int(sketch["count"])
+    q = sketch["q"]
+    if count >= 5:
+        return q[:, 2].copy()
+    vals = np.sort(q[:, :count], axis=1)
+    out = np.empty(q.shape[0])
+    for s in range(q.shape[0]):
+        out[s] = np.quantile(vals[s], probs[s])
+    return out
+
+
+# ======================================================================= frisch
+@dataclasses.dataclass
+class FrischConfig(Config):
+    """Config of kind ``frisch``."""
+
+    n: int = dataclasses.field(metadata={"doc": "number of variables (row width), >= 2"})
+    forgetting: float = _field(1.0, "exponential forgetting factor lambda in (0, 1] "
+                                    "(RFS eq. 24-26); 1 = plain average of all rows")
+    normalize: int | None = _field(None, "index of the coefficient fixed to 1 "
+                                         "(default n-1, the last)")
+    demean: bool = _field(False, "false: covariance X^T X / N about zero (the papers); "
+                                 "true: about the running (weighted) mean")
+
+    def validate(self) -> None:
+        self.n = check_int("n", self.n, lo=2, hi=1000)
+        self.forgetting = check_float("forgetting", self.forgetting, lo=0.0, hi=1.0,
+                                      lo_open=True)
+        self.normalize = _check_normalize(self.normalize, self.n)
+        self.demean = check_bool("demean", self.demean)
+
+
+def _describe(fs: Any, prefix: str = "") -> dict[str, Any]:
+    """Estimate entries of one Frisch solution set (``fs`` from frisch_set)."""
+    out: dict[str, Any] = {
+        f"{prefix}maxcor_one": bool(fs.maxcor_one),
+        f"{prefix}maxcor_margin": float(fs.maxcor_margin),
+        f"{prefix}max_noise_variances": fs.max_noise.tolist(),
+    }
+    if fs.bounded:
+        out[f"{prefix}vertices"] = fs.vertices.tolist()
+        out[f"{prefix}simplex_volume"] = fs.simplex_volume
+    else:
+        out[f"{prefix}vertices"] = None
+        out[f"{prefix}simplex_volume"] = None
+    return out
+
+
+@register
+class Frisch(Estimator):
+    """Frisch solution set (simplex of the n OLS solutions) of the sample covariance.
+
+    Accumulates ``Sigma = sum beta_i x_i x_i^T / sum beta_i`` over every row
+    (optional exponential forgetting, [RFS eq. 24-26]) and serves the total
+    simplex [BBRF eq. 6, 10; GDS Theorem 3], its bounding box and volumes
+    [BBRF eq. 8, 15] and Kalman's Maxcor = 1 test [GDS Theorem 2].
+    """
+
+    kind = "frisch"
+    ConfigClass = FrischConfig
+    row_recursive = True
+    columns = "x1..xn (n variables of the relation a1 x1 + ... + an xn = 0)"
+    invalid_configs = [
+        ({"n": 1}, "n"),
+        ({"n": "3"}, "n"),
+        ({"forgetting": 0.0}, "forgetting"),
+        ({"forgetting": 1.5}, "forgetting"),
+        ({"normalize": 3}, "normalize"),
+        ({"normalize": 1.5}, "normalize"),
+        ({"demean": "yes"}, "demean"),
+    ]
+    config: FrischConfig
+
+    @property
+    def width(self) -> int:
+        return self.config.n
+
+    def _init_state(self) -> None:
+        n = self.config.n
+        self._weight = 0.0
+        self._mean = np.zeros(n)
+        self._scatter = np.zeros((n, n))
+
+    def _update(self, x: np.ndarray) -> None:
+        _check_magnitude(x)
+        w, mean, scat = _moments_update(self._weight, self._mean, self._scatter, x,
+                                        self.config.forgetting, self.config.demean)
+        if not (math.isfinite(w) and np.isfinite(mean).all() and np.isfinite(scat).all()):
+            raise RowsError("rows overflow the covariance", code="degenerate")
+        self._weight, self._mean, self._scatter = w, mean, scat
+
+    def covariance(self) -> np.ndarray | None:
+        """Current (weighted) sample covariance, or None before the first row."""
+        if self._weight <= 0.0:
+            return None
+        return self._scatter / self._weight
+
+    def _estimate(self) -> dict[str, Any]:
+        cfg = self.config
+        n, k = cfg.n, cfg.normalize
+        free = free_indices(n, k)
+        out: dict[str, Any] = {
+            "n": n,
+            "normalize": k,
+            "coefficients": free.tolist(),
+            "effective_samples": float(self._weight),
+            "lower": None, "upper": None, "center": None,
+            "box_volume": None, "simplex_volume": None, "vertices": None,
+            "maxcor_one": False,
+        }
+        flags: list[str] = []
+        cov = self.covariance()
+        if cov is None:
+            out.update(ready=False, reason="no samples yet")
+            return out
+        fs = frisch_set(cov, k)
+        if not fs.ok:
+            out.update(ready=False, reason="covariance is not positive definite "
+                                           f"(need >= {n + int(cfg.demean)} independent rows)")
+            return out
+        out.update(_describe(fs))
+        if not fs.maxcor_one:
+            flags.append("maxcor_not_one")
+        if not fs.bounded:
+            flags.append("unbounded_simplex")
+            out.update(ready=False, reason=f"an OLS solution has coefficient {k} equal to 0: "
+                                           "the simplex is unbounded", flags=flags)
+            return out
+        out.update(
+            ready=True,
+            lower=fs.lower.tolist(),
+            upper=fs.upper.tolist(),
+            center=(0.5 * (fs.lower + fs.upper)).tolist(),
+            box_volume=fs.box_volume,
+        )
+        if flags:
+            out["flags"] = flags
+        return out
+
+    def _get_state(self) -> dict[str, Any]:
+        return {"weight": float(self._weight), "mean": self._mean.copy(),
+                "scatter": self._scatter.copy()}
+
+    def _set_state(self, data: dict[str, Any]) -> None:
+        n = self.config.n
+        self._weight = float(data["weight"])
+        self._mean = np.array(data["mean"], dtype=np.float64).reshape(n)
+        self._scatter = np.array(data["scatter"], dtype=np.float64).reshape(n, n)
+
+    @classmethod
+    def example_config(cls) -> dict[str, Any]:
+        return {"n": 3}
+
+    @classmethod
+    def simulate(cls, config: dict[str, Any], n_rows: int, rng: np.random.Generator) -> np.ndarray:
+        """The BBRF paper's model with real noise delta = 0.3 (:func:`bbrf_paper_rows`)."""
+        return bbrf_paper_rows(n_rows, rng, delta=0.3, noise=True, n=int(config["n"]))
+
+
+# ========================================================================= bbrf
+@dataclasses.dataclass
+class BBRFConfig(Config):
+    """Config of kind ``bbrf``."""
+
+    n: int = dataclasses.field(metadata={"doc": "number of variables (row width), >= 2"})
+    m: int = _field(20, "window length (rows per window covariance)")
+    window: str = _field("block", "'block': non-overlapping windows of m rows (the paper); "
+                                  "'sliding': a new window every row")
+    noise_cov: tuple | None = _field(None, "known noise covariance added to every window "
+                                           "covariance (n x n matrix or its diagonal)")
+    normalize: int | None = _field(None, "index of the coefficient fixed to 1 "
+                                         "(default n-1, the last)")
+    demean: bool = _field(False, "false: window covariance X^T X / m about zero (the paper); "
+                                 "true: about the window mean")
+    intersection: str = _field("strict", "'strict': intersection of all window boxes "
+                                         "(eq. 11-12); 'robust': per-coordinate quantiles")
+    coverage: float = _field(0.95, "robust mode: lower = coverage-quantile of the window "
+                                   "lower bounds, upper = (1-coverage)-quantile of the uppers")
+    expiry: int = _field(0, "0: intersect every window since the start; k > 0: only the "
+                            "last k accepted windows (follows slowly varying parameters)")
+    reject_maxcor: bool = _field(True, "leave windows whose Maxcor != 1 (Kalman's test) out "
+                                       "of the intersection")
+
+    def validate(self) -> None:
+        self.n = check_int("n", self.n, lo=2, hi=1000)
+        self.m = check_int("m", self.m, lo=2, hi=10_000_000)
+        self.window = check_choice("window", self.window, ("block", "sliding"))
+        self.noise_cov = _check_noise_cov(self.noise_cov, self.n)
+        self.normalize = _check_normalize(self.normalize, self.n)
+        self.demean = check_bool("demean", self.demean)
+        self.intersection = check_choice("intersection", self.intersection,
+                                         ("strict", "robust"))
+        self.coverage = check_float("coverage", self.coverage, lo=0.5, hi=1.0, lo_open=True)
+        self.expiry = check_int("expiry", self.expiry, lo=0, hi=1_000_000)
+        self.reject_maxcor = check_bool("reject_maxcor", self.reject_maxcor)
+        need = self.n + int(self.demean)
+        if self.noise_cov is None and self.m < need:
+            extra = " + 1 with demean" if self.demean else ""
+            raise ConfigError("m", f"must be >= {need} (n{extra}) without noise_cov, "
+                                   "or every window covariance is singular")
+
+
+@register
+class BBRF(Estimator):
+    """Bounding-box recursive Frisch scheme: intersection of window simplex boxes.
+
+    Each window of m rows gives a covariance ``Sigma(t_k) = X^T X / m``
+    [BBRF eq. 9] (plus ``noise_cov``), its Frisch simplex (the n OLS vertices,
+    eq. 6, 10) and the simplex bounding box ``[l(t_k), u(t_k)]``
+    (Definition 3-4). The solution bounds are ``gamma = max l`` and
+    ``mu = min u`` over the windows [BBRF eq. 11-13], the solution box
+    ``T(t_k) = prod [gamma_i, mu_i]`` (Proposition 2) with volume eq. 15,
+    non-increasing (Theorem 3); its centre is the point estimate.
+    """
+
+    kind = "bbrf"
+    ConfigClass = BBRFConfig
+    row_recursive = True
+    columns = "x1..xn (n variables of the relation a1 x1 + ... + an xn = 0)"
+    invalid_configs = [
+        ({"n": 1}, "n"),
+        ({"m": 1}, "m"),
+        ({"m": 2, "noise_cov": None}, "m"),
+        ({"window": "tumbling"}, "window"),
+        ({"noise_cov": [1.0, 2.0]}, "noise_cov"),
+        ({"noise_cov": [0.3, -0.1, 0.3]}, "noise_cov"),
+        ({"noise_cov": [[1, 2, 0], [0, 1, 0], [0, 0, 1]]}, "noise_cov"),
+        ({"noise_cov": [[1, 2, 0], [2, 1, 0], [0, 0, 1]]}, "noise_cov"),
+        ({"noise_cov": "diag"}, "noise_cov"),
+        ({"normalize": 5}, "normalize"),
+        ({"demean": 1}, "demean"),
+        ({"intersection": "loose"}, "intersection"),
+        ({"coverage": 0.5}, "coverage"),
+        ({"coverage": 1.01}, "coverage"),
+        ({"expiry": -1}, "expiry"),
+        ({"reject_maxcor": "no"}, "reject_maxcor"),
+    ]
+    config: BBRFConfig
+
+    @property
+    def width(self) -> int:
+        return self.config.n
+
+    # ------------------------------------------------------------------ state
+    def _init_state(self) -> None:
+        cfg = self.config
+        n = cfg.n
+        self._noise = _noise_matrix(cfg.noise_cov, n)
+        self._probs = np.concatenate([np.full(n - 1, cfg.coverage),
+                                      np.full(n - 1, 1.0 - cfg.coverage)])
+        self._buf = np.zeros((0, n))          # block: pending rows; sliding: last <= m rows
+        self._s2 = np.zeros((n, n))           # sliding: sum y y^T of the current window
+        self._s1 = np.zeros(n)                # sliding: sum y (y = x - shift)
+        self._shift = np.zeros(n)
+        self._gamma = np.full(n - 1, -np.inf)  # eq. 11
+        self._mu = np.full(n - 1, np.inf)      # eq. 12
+        self._windows = 0
+        self._rejected = 0
+        self._degenerate = 0
+        self._last_cov = np.zeros((n, n))
+        self._has_last = False
+        self._tot_w = 0.0
+        self._tot_mean = np.zeros(n)
+        self._tot_scatter = np.zeros((n, n))
+        self._sketch = _p2_init(self._probs)
+        self._ring_lo = np.zeros((0, n - 1))   # expiry: bounds of the last accepted windows
+        self._ring_hi = np.zeros((0, n - 1))
+
+    def _get_state(self) -> dict[str, Any]:
+        return {
+            "buf": self._buf.copy(),
+            "s2": self._s2.copy(),
+            "s1": self._s1.copy(),
+            "shift": self._shift.copy(),
+            "gamma": self._gamma.copy(),
+            "mu": self._mu.copy(),
+            "windows": int(self._windows),
+            "rejected": int(self._rejected),
+            "degenerate": int(self._degenerate),
+            "last_cov": self._last_cov.copy(),
+            "has_last": bool(self._has_last),
+            "tot_w": float(self._tot_w),
+            "tot_mean": self._tot_mean.copy(),
+            "tot_scatter": self._tot_scatter.copy(),
+            "p2_q": self._sketch["q"].copy(),
+            "p2_pos": self._sketch["pos"].copy(),
+            "p2_want": self._sketch["want"].copy(),
+            "p2_count": int(self._sketch["count"]),
+            "ring_lo": self._ring_lo.copy(),
+            "ring_hi": self._ring_hi.copy(),
+        }
+
+    def _set_state(self, data: dict[str, Any]) -> None:
+        n = self.config.n
+
+        def arr(key: str, shape: tuple[int, ...]) -> np.ndarray:
+            return np.array(data[key], dtype=np.float64).reshape(shape)
+
+        self._buf = arr("buf", (-1, n))
+        self._s2 = arr("s2", (n, n))
+        self._s1 = arr("s1", (n,))
+        self._shift = arr("shift", (n,))
+        self._gamma = arr("gamma", (n - 1,))
+        self._mu = arr("mu", (n - 1,))
+        self._windows = int(data["windows"])
+        self._rejected = int(data["rejected"])
+        self._degenerate = int(data["degenerate"])
+        self._last_cov = arr("last_cov", (n, n))
+        self._has_last = bool(data["has_last"])
+        self._tot_w = float(data["tot_w"])
+        self._tot_mean = arr("tot_mean", (n,))
+        self._tot_scatter = arr("tot_scatter", (n, n))
+        self._sketch = {"q": arr("p2_q", (2 * n - 2, 5)), "pos": arr("p2_pos", (2 * n - 2, 5)),
+                        "want": arr("p2_want", (2 * n - 2, 5)), "count": int(data["p2_count"])}
+        self._ring_lo = arr("ring_lo", (-1, n - 1))
+        self._ring_hi = arr("ring_hi", (-1, n - 1))
+
+    # ---------------------------------------------------------------- windows
+    def _block_windows(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Non-overlapping windows [BBRF eq. 9]: covariances and the rows left over."""
+        m, n = self.config.m, self.config.n
+        buf = np.concatenate([self._buf, x]) if self._buf.shape[0] else x
+        k = buf.shape[0] // m
+        rest = buf[k * m:].copy()
+        if k == 0:
+            return np.zeros((0, n, n)), rest
+        w = buf[: k * m].reshape(k, m, n)
+        if self.config.demean:
+            w = w - w.mean(axis=1, keepdims=True)
+        return np.matmul(np.swapaxes(w, 1, 2), w) / m, rest
+
+    def _sliding_windows(self, x: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """One window per row, by rank-one add/remove of the window scatter.
+
+        ``S(t) = S(t-1) + y_t y_t^T - y_{t-m} y_{t-m}^T`` (``y = x - shift``),
+        accumulated strictly in stream order (so any split of the stream gives
+        bit-identical sums). Drift guard: whenever the global row index is a
+        multiple of m the window scatter is recomputed exactly from its rows
+        (and, with ``demean``, the shift reset to that window's mean so that
+        large offsets do not cancel). Amortised cost O(n^2) per row.
+        """
+        cfg = self.config
+        m, n, demean = cfg.m, cfg.n, cfg.demean
+        t0 = self.samples
+        buf = np.concatenate([self._buf, x]) if self._buf.shape[0] else x
+        off = t0 - self._buf.shape[0]          # buf[i] is global row off + i + 1 (1-based)
+        t_first, t_last = max(m, t0 + 1), t0 + x.shape[0]
+        s2, s1, shift = self._s2, self._s1, self._shift
+        s2_parts: list[np.ndarray] = []
+        s1_parts: list[np.ndarray] = []
+        t = t_first
+        while t <= t_last:
+            if t % m == 0:                     # anchor: exact recompute
+                rows = buf[t - m - off: t - off]
+                shift = rows.mean(axis=0) if demean else np.zeros(n)
+                y = rows - shift
+                s2 = y.T @ y
+                s1 = y.sum(axis=0)
+                s2_parts.append(s2[None])
+                s1_parts.append(s1[None])
+                t += 1
+                continue
+            t_end = min((t // m + 1) * m - 1, t_last)
+            new = np.arange(t, t_end + 1) - off - 1
+            yn = buf[new] - shift
+            yo = buf[new - m] - shift
+            d = yn[:, :, None] * yn[:, None, :] - yo[:, :, None] * yo[:, None, :]
+            seq = np.cumsum(np.concatenate([s2[None], d]), axis=0)[1:]
+            s2 = seq[-1]
+            s2_parts.append(seq)
+            if demean:
+                seq1 = np.cumsum(np.concatenate([s1[None], yn - yo]), axis=0)[1:]
+                s1 = seq1[-1]
+                s1_parts.append(seq1)
+            t = t_end + 1
+        keep = {"buf": buf[-m:].copy(), "s2": np.array(s2, copy=True),
+                "s1": np.array(s1, copy=True), "shift": np.array(shift, copy=True)}
+        if not s2_parts:
+            return np.zeros((0, n, n)), keep
+        big = np.concatenate(s2_parts)
+        if demean:
+            big1 = np.concatenate(s1_parts)
+            big = big - big1[:, :, None] * big1[:, None, :] / m
+        return big / m, keep
+
+    # ----------------------------------------------------------------- update
+    def _update(self, x: np.ndarray) -> None:
+        cfg = self.config
+        _check_magnitude(x)
+        if cfg.window == "block":
+            covs, rest = self._block_windows(x)
+            keep = {"buf": rest}
+        else:
+            covs, keep = self._sliding_windows(x)
+        tot = _moments_update(self._tot_w, self._tot_mean, self._tot_scatter, x, 1.0, cfg.demean)
+        if not (np.isfinite(tot[1]).all() and np.isfinite(tot[2]).all()):
+            raise RowsError("rows overflow the covariance", code="degenerate")
+        # ---- everything below is computed into locals, then committed
+        gamma, mu = self._gamma, self._mu
+        windows, rejected, degenerate = self._windows, self._rejected, self._degenerate
+        last_cov, has_last = self._last_cov, self._has_last
+        sketch, ring_lo, ring_hi = self._sketch, self._ring_lo, self._ring_hi
+        if covs.shape[0]:
+            if self._noise is not None:
+                covs = covs + self._noise
+            sets = solution_sets(covs, cfg.normalize)
+            usable = sets.ok & sets.bounded
+            accepted = usable & sets.maxcor_one if cfg.reject_maxcor else usable
+            n_acc = int(accepted.sum())
+            degenerate += int((~usable).sum())
+            rejected += int((usable & ~accepted).sum())
+            windows += n_acc
+            last_cov = covs[-1].copy()
+            has_last = True
+            if n_acc:
+                lo = sets.lower[accepted]
+                hi = sets.upper[accepted]
+                gamma = np.maximum(gamma, lo.max(axis=0))
+                mu = np.minimum(mu, hi.min(axis=0))
+                if cfg.expiry:
+                    ring_lo = np.concatenate([ring_lo, lo])[-cfg.expiry:]
+                    ring_hi = np.concatenate([ring_hi, hi])[-cfg.expiry:]
+                elif cfg.intersection == "robust":
+                    sketch = _p2_feed(sketch, self._probs, np.hstack([lo, hi]))
+        for key, value in keep.items():
+            setattr(self, f"_{key}", value)
+        self._tot_w, self._tot_mean, self._tot_scatter = tot
+        self._gamma, self._mu = gamma, mu
+        self._windows, self._rejected, self._degenerate = windows, rejected, degenerate
+        self._last_cov, self._has_last = last_cov, has_last
+        self._sketch, self._ring_lo, self._ring_hi = sketch, ring_lo, ring_hi
+
+    # --------------------------------------------------------------- estimate
+    def _strict_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.config.expiry:
+            return self._ring_lo.max(axis=0), self._ring_hi.min(axis=0)
+        return self._gamma.copy(), self._mu.copy()
+
+    def _robust_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        n1 = self.config.n - 1
+        if self.config.expiry:
+            c = self.config.coverage
+            return (np.quantile(self._ring_lo, c, axis=0),
+                    np.quantile(self._ring_hi, 1.0 - c, axis=0))
+        q = _p2_value(self._sketch, self._probs)
+        return q[:n1], q[n1:]
+
+    def _estimate(self) -> dict[str, Any]:
+        cfg = self.config
+        n, k = cfg.n, cfg.normalize
+        free = free_indices(n, k)
+        flags: list[str] = []
+        out: dict[str, Any] = {
+            "n": n,
+            "m": cfg.m,
+            "window": cfg.window,
+            "intersection": cfg.intersection,
+            "normalize": k,
+            "coefficients": free.tolist(),
+            "windows": int(self._windows),
+            "windows_rejected": int(self._rejected),
+            "windows_degenerate": int(self._degenerate),
+            "pending_rows": int(self._buf.shape[0]) if cfg.window == "block" else 0,
+            "lower": None, "upper": None, "center": None, "box_volume": None,
+            "empty": False, "empty_coords": [],
+            "simplex_volume": None, "vertices": None, "maxcor_one": False,
+            "window_lower": None, "window_upper": None, "window_box_volume": None,
+            "total_simplex_volume": None, "total_box_volume": None, "total_maxcor_one": False,
+        }
+        if self._has_last:                     # latest window, accepted or not
+            fs = frisch_set(self._last_cov, k)
+            out.update(_describe(fs))
+            if fs.bounded:
+                out.update(window_lower=fs.lower.tolist(), window_upper=fs.upper.tolist(),
+                           window_box_volume=fs.box_volume)
+            if not fs.maxcor_one:
+                flags.append("maxcor_not_one")
+        if self._tot_w > 0:
+            cov = self._tot_scatter / self._tot_w
+            if self._noise is not None:
+                cov = cov + self._noise
+            tot = frisch_set(cov, k)
+            if tot.ok and tot.bounded:
+                out.update(total_simplex_volume=tot.simplex_volume,
+                           total_box_volume=tot.box_volume,
+                           total_maxcor_one=tot.maxcor_one)
+        if self._windows == 0:
+            if self._has_last:
+                reason = (f"no window accepted yet ({self._rejected} rejected: Maxcor != 1, "
+                          f"{self._degenerate} degenerate)")
+                flags.append("no_window_accepted")
+            else:
+                need = cfg.m - self._buf.shape[0] if cfg.window == "block" else cfg.m - self.samples
+                reason = f"waiting for the first window ({need} more rows)"
+            out.update(ready=False, reason=reason)
+            if flags:
+                out["flags"] = flags
+            return out
+        strict_lo, strict_hi = self._strict_bounds()
+        if cfg.intersection == "robust":
+            lo, hi = self._robust_bounds()
+            strict_empty = strict_lo > strict_hi
+            out.update(strict_lower=strict_lo.tolist(), strict_upper=strict_hi.tolist(),
+                       strict_empty=bool(strict_empty.any()),
+                       strict_box_volume=float(box_volume(strict_lo, strict_hi)))
+        else:
+            lo, hi = strict_lo, strict_hi
+        empty = lo > hi
+        out.update(
+            ready=True,
+            lower=lo.tolist(),
+            upper=hi.tolist(),
+            center=(0.5 * (lo + hi)).tolist(),
+            box_volume=float(box_volume(lo, hi)),
+            empty=bool(empty.any()),
+            empty_coords=np.flatnonzero(empty).tolist(),
+        )
+        if empty.any():
+            flags.append("empty_box")
+        if cfg.intersection == "robust" and not cfg.expiry and self._sketch["count"] < 5:
+            flags.append("few_windows")
+        if flags:
+            out["flags"] = flags
+        return out
+
+    # ------------------------------------------------------------- simulation
+    @classmethod
+    def example_config(cls) -> dict[str, Any]:
+        """The paper's experiment: n = 3, m = 20, delta = 0.3 added analytically."""
+        return {"n": 3, "m": 20, "noise_cov": paper_noise_variances(3, 0.3)}
+
+    @classmethod
+    def simulate(cls, config: dict[str, Any], n_rows: int, rng: np.random.Generator) -> np.ndarray:
+        """The BBRF paper's model (:func:`bbrf_paper_rows`).
+
+        Exact rows when the config adds the noise analytically (``noise_cov``
+        given, as in the paper), otherwise rows with real Gaussian noise of
+        variance 0.3 * var(x_i).
+        """
+        noisy = config.get("noise_cov") is None
+        return bbrf_paper_rows(n_rows, rng, delta=0.3, noise=noisy, n=int(config["n"]))
