@@ -26,7 +26,80 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy import linalg, optimize
+from scipy import optimize
+
+# ----------------------------------------------------- small-matrix helpers
+# The recursive kind works on 1x1 .. 3x3 blocks once per sample, where numpy's
+# LAPACK wrappers cost ~10 us a call; closed forms for n <= 2 keep the per-sample
+# work small. Results equal the LAPACK ones to rounding.
+
+
+def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``A^-1 b`` for a small square ``A`` (raises ``LinAlgError`` if singular)."""
+    n = A.shape[0]
+    if n == 1:
+        if A[0, 0] == 0.0:
+            raise np.linalg.LinAlgError("singular")
+        return b / A[0, 0]
+    if n == 2:
+        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        if det == 0.0:
+            raise np.linalg.LinAlgError("singular")
+        inv = np.array([[A[1, 1], -A[0, 1]], [-A[1, 0], A[0, 0]]]) / det
+        return inv @ b
+    return np.linalg.solve(A, b)
+
+
+def _inv(A: np.ndarray) -> np.ndarray:
+    return _solve(A, np.eye(A.shape[0]))
+
+
+def _lmin(A: np.ndarray) -> float:
+    """Smallest eigenvalue of the symmetric part of a small ``A``."""
+    n = A.shape[0]
+    if n == 1:
+        return float(A[0, 0])
+    if n == 2:
+        a, d = float(A[0, 0]), float(A[1, 1])
+        b = 0.5 * (float(A[0, 1]) + float(A[1, 0]))
+        return 0.5 * (a + d) - math.hypot(0.5 * (a - d), b)
+    return float(np.linalg.eigvalsh(0.5 * (A + A.T))[0])
+
+
+def _lmax(A: np.ndarray) -> float:
+    return -_lmin(-A)
+
+
+def _is_pd(M: np.ndarray) -> bool:
+    """Positive definiteness of a small symmetric ``M`` (Sylvester / Cholesky)."""
+    n = M.shape[0]
+    if n == 1:
+        return bool(M[0, 0] > 0.0)
+    if n == 2:
+        return bool(M[0, 0] > 0.0 and M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0] > 0.0)
+    try:
+        np.linalg.cholesky(M)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
+def _chol(M: np.ndarray) -> np.ndarray | None:
+    """Lower Cholesky factor of a small symmetric ``M``, ``None`` if not PD."""
+    n = M.shape[0]
+    if n == 1:
+        return np.sqrt(M) if M[0, 0] > 0.0 else None
+    if n == 2:
+        if not _is_pd(M):
+            return None
+        l11 = math.sqrt(M[0, 0])
+        l21 = M[1, 0] / l11
+        return np.array([[l11, 0.0], [l21, math.sqrt(max(M[1, 1] - l21 * l21, 0.0))]])
+    try:
+        return np.linalg.cholesky(M)
+    except np.linalg.LinAlgError:
+        return None
+
 
 # grid sizes of the global searches (offline Step 1 over sigma_u, Step 2 over alpha)
 SIGMA_GRID = 41
@@ -42,43 +115,48 @@ class Layout:
     nb: int
     l: int  # noqa: E741 - the paper's name
 
-    @property
-    def n(self) -> int:
-        return self.na + 1 + self.nb + self.l
+    def __post_init__(self) -> None:
+        na, nb, l = self.na, self.nb, self.l  # noqa: E741
+        n = na + 1 + nb + l
+        put = object.__setattr__
+        put(self, "n", n)
+        put(self, "history", max(na, nb + l))     # past rows before the first full z
+        put(self, "n_theta", na + nb)
+        put(self, "ybar", np.arange(0, na + 1))    # phi_bar_y = [-y_i .. -y_{i-na}]
+        put(self, "phi_y", np.arange(1, na + 1))
+        put(self, "phi_u", np.arange(na + 1, na + 1 + nb))
+        put(self, "dbar", np.arange(na + 1, n))    # delta_bar: input lags 1 .. nb + l
+        put(self, "phi", np.concatenate([self.phi_y, self.phi_u]))
+        put(self, "phibar", np.concatenate([self.ybar, self.phi_u]))
+        put(self, "ix_dphi", np.ix_(self.dbar, self.phi))
+        put(self, "ix_pbar", np.ix_(self.phibar, self.phibar))
+        put(self, "ix_dd", np.ix_(self.dbar, self.dbar))
+        k = na + 1
+        put(self, "toe", np.abs(np.arange(k)[:, None] - np.arange(k)[None, :]))
+        H_idx = np.zeros((na, k, k))  # H[j-1, tau] = sum_m abar_m [|j - m| == tau]
+        for j in range(1, na + 1):
+            for m in range(k):
+                H_idx[j - 1, abs(j - m), m] = 1.0
+        put(self, "H_idx", H_idx)
 
-    @property
-    def history(self) -> int:
-        """Past rows needed before the first complete ``z`` (max lag)."""
-        return max(self.na, self.nb + self.l)
+    n: int = dataclasses.field(init=False, repr=False, compare=False)
+    history: int = dataclasses.field(init=False, repr=False, compare=False)
+    n_theta: int = dataclasses.field(init=False, repr=False, compare=False)
+    ybar: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
+    phi_y: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
+    phi_u: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
+    dbar: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
+    phi: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
+    phibar: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
+    ix_dphi: tuple = dataclasses.field(init=False, repr=False, compare=False)
+    ix_pbar: tuple = dataclasses.field(init=False, repr=False, compare=False)
+    ix_dd: tuple = dataclasses.field(init=False, repr=False, compare=False)
+    toe: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
+    H_idx: np.ndarray = dataclasses.field(init=False, repr=False, compare=False)
 
-    @property
-    def n_theta(self) -> int:
-        return self.na + self.nb
-
-    # index arrays into z
-    @property
-    def ybar(self) -> np.ndarray:  # phi_bar_y = [-y_i, -y_{i-1}, ..., -y_{i-na}]
-        return np.arange(0, self.na + 1)
-
-    @property
-    def phi_y(self) -> np.ndarray:
-        return np.arange(1, self.na + 1)
-
-    @property
-    def phi_u(self) -> np.ndarray:
-        return np.arange(self.na + 1, self.na + 1 + self.nb)
-
-    @property
-    def dbar(self) -> np.ndarray:  # delta_bar = all input lags 1 .. nb + l
-        return np.arange(self.na + 1, self.n)
-
-    @property
-    def phi(self) -> np.ndarray:
-        return np.concatenate([self.phi_y, self.phi_u])
-
-    @property
-    def phibar(self) -> np.ndarray:
-        return np.concatenate([self.ybar, self.phi_u])
+    def toeplitz(self, rho: np.ndarray) -> np.ndarray:
+        """Symmetric Toeplitz matrix of ``rho`` (eq. 18, size ``na + 1``)."""
+        return rho[self.toe]
 
     def jbar(self) -> np.ndarray:
         """``J_bar`` of eq. (31): ``(nb + l) x (na + nb)``, ``I_nb`` in the top right."""
@@ -131,38 +209,26 @@ class Blocks:
     """Normalised sample moments needed by the two steps (paper eq. 17-30)."""
 
     lay: Layout
+    C: np.ndarray          # Sigma_z = S / W
     Sdp: np.ndarray        # Sigma_{delta_bar phi}     (nb+l) x (na+nb)   eq. (29)
     xi: np.ndarray         # xi_{delta_bar y}          (nb+l)             eq. (29)
     Sphibar: np.ndarray    # Sigma_{phi_bar}           (na+1+nb)^2        eq. (17a)
-    Sdd: np.ndarray        # Sigma_{delta_bar}         (nb+l)^2 (standard errors)
+    Sybar: np.ndarray      # Sigma_{phi_bar_y}         (na+1)^2
+    Syu: np.ndarray        # Sigma_{phi_bar_y phi_u}   (na+1) x nb
+    Su: np.ndarray         # Sigma_{phi_u}             nb^2
 
     @property
-    def Sybar(self) -> np.ndarray:  # Sigma_{phi_bar_y}, (na+1)^2
-        k = self.lay.na + 1
-        return self.Sphibar[:k, :k]
-
-    @property
-    def Syu(self) -> np.ndarray:  # Sigma_{phi_bar_y phi_u}, (na+1) x nb
-        k = self.lay.na + 1
-        return self.Sphibar[:k, k:]
-
-    @property
-    def Su(self) -> np.ndarray:  # Sigma_{phi_u}
-        k = self.lay.na + 1
-        return self.Sphibar[k:, k:]
+    def Sdd(self) -> np.ndarray:  # Sigma_{delta_bar}, (nb+l)^2 (standard errors)
+        return self.C[self.lay.ix_dd]
 
 
 def blocks(S: np.ndarray, W: float, lay: Layout) -> Blocks:
     """Normalise the weighted sums and cut out the blocks (eq. 44 and 7)."""
     C = S / W
-    d, ph, pb = lay.dbar, lay.phi, lay.phibar
-    return Blocks(
-        lay=lay,
-        Sdp=C[np.ix_(d, ph)],
-        xi=-C[d, 0],                     # E[delta_bar y] = -E[delta_bar z_0]
-        Sphibar=C[np.ix_(pb, pb)],
-        Sdd=C[np.ix_(d, d)],
-    )
+    Sp = C[lay.ix_pbar]
+    k = lay.na + 1
+    return Blocks(lay=lay, C=C, Sdp=C[lay.ix_dphi], xi=-C[lay.dbar, 0], Sphibar=Sp,
+                  Sybar=Sp[:k, :k], Syu=Sp[:k, k:], Su=Sp[k:, k:])
 
 
 # ----------------------------------------------------------------- step 1
@@ -173,13 +239,10 @@ def sigma_max(bl: Blocks) -> float | None:
     ``sigma`` with ``Sigma_phi_bar - diag(0, sigma I)`` positive semidefinite
     (Beghelli et al. 1990). ``None`` when ``Sigma_phi_bar_y`` is not positive definite.
     """
-    try:
-        c = linalg.cho_factor(bl.Sybar, check_finite=False)
-    except linalg.LinAlgError:
+    if not _is_pd(bl.Sybar):
         return None
-    X = linalg.cho_solve(c, bl.Syu, check_finite=False)
-    Bm = bl.Su - bl.Syu.T @ X
-    val = float(np.linalg.eigvalsh(0.5 * (Bm + Bm.T))[0])
+    Bm = bl.Su - bl.Syu.T @ _solve(bl.Sybar, bl.Syu)
+    val = _lmin(Bm)
     return val if math.isfinite(val) else None
 
 
@@ -197,33 +260,37 @@ def v_eval(bl: Blocks, sigma: float, jbar: np.ndarray) -> VEval | None:
     """Evaluate ``V_k(sigma)`` (eq. 36), ``V'`` (eq. 66) and ``V''`` (eq. 67).
 
     With ``G = Sigma_dphi - sigma J_bar`` (eq. 32), ``f = G^T xi``, ``F = G^T G``
-    (eq. 64): ``theta = F^-1 f``, ``V = xi^T xi - f^T theta``,
-    ``f' = -J_bar^T xi`` (65a), ``F' = -(J_bar^T G + G^T J_bar)`` (65b),
+    (eq. 64): ``theta = F^-1 f``, ``V = ||G theta - xi||^2``,
+    ``f' = -J_bar^T xi`` (65a), ``F' = -(J_bar^T G + G^T J_bar)`` (65b, whose
+    off-diagonal blocks carry a minus sign the paper's print lost),
     ``F'' = 2 J_bar^T J_bar`` (68b), and, written with ``theta``,
     ``V' = -2 f'^T theta + theta^T F' theta`` and
     ``V'' = -2 w^T F^-1 w + theta^T F'' theta`` with ``w = f' - F' theta``
-    (the same as eq. 66-68 after expanding ``F^-1'`` and ``F^-1''``).
+    (eq. 66-68 after expanding ``F^-1'`` and ``F^-1''``).
     Returns ``None`` when ``G`` loses column rank.
     """
     G = bl.Sdp - sigma * jbar
     f = G.T @ bl.xi
     F = G.T @ G
-    try:
-        c = linalg.cho_factor(F, check_finite=False)
-    except linalg.LinAlgError:
-        return None
-    theta = linalg.cho_solve(c, f, check_finite=False)
-    if not np.all(np.isfinite(theta)):
-        return None
-    r = G @ theta - bl.xi
-    V = float(r @ r)
     df = -jbar.T @ bl.xi
     JG = jbar.T @ G
     dF = -(JG + JG.T)
+    try:
+        sol = _solve(F, np.column_stack([f, df]))
+    except np.linalg.LinAlgError:
+        return None
+    theta = sol[:, 0]
+    if not np.all(np.isfinite(sol)):
+        return None
+    r = G @ theta - bl.xi
+    V = float(r @ r)
     d2F = 2.0 * (jbar.T @ jbar)
-    dV = float(-2.0 * df @ theta + theta @ dF @ theta)
-    w = df - dF @ theta
-    d2V = float(-2.0 * w @ linalg.cho_solve(c, w, check_finite=False) + theta @ d2F @ theta)
+    dFt = dF @ theta
+    dV = float(-2.0 * df @ theta + theta @ dFt)
+    w = df - dFt
+    # F^-1 w = F^-1 df - F^-1 dF theta
+    Fw = sol[:, 1] - _solve(F, dFt)
+    d2V = float(-2.0 * w @ Fw + theta @ d2F @ theta)
     return VEval(V=V, theta=theta, dV=dV, d2V=d2V)
 
 
@@ -258,21 +325,26 @@ def step1_offline(bl: Blocks, smax: float, jbar: np.ndarray) -> Step1 | None:
         ev = v_eval(bl, s, jbar)
         return ev.dV if ev is not None else math.nan
 
+    def vv(s: float) -> float:
+        ev = v_eval(bl, s, jbar)
+        return ev.V if ev is not None else math.inf
+
     best = float(grid[j])
     lo = float(grid[max(j - 1, 0)])
     hi = float(grid[min(j + 1, SIGMA_GRID - 1)])
     d_lo, d_mid, d_hi = dv(lo), dv(best), dv(hi)
     sigma = best
+    tol = {"xtol": 1e-15, "rtol": 4 * np.finfo(float).eps}
     if j > 0 and math.isfinite(d_lo) and math.isfinite(d_mid) and d_lo < 0.0 <= d_mid:
-        sigma = optimize.brentq(dv, lo, best, xtol=1e-15, rtol=4 * np.finfo(float).eps)
+        sigma = optimize.brentq(dv, lo, best, **tol)
     elif j < SIGMA_GRID - 1 and math.isfinite(d_mid) and math.isfinite(d_hi) \
             and d_mid <= 0.0 < d_hi:
-        sigma = optimize.brentq(dv, best, hi, xtol=1e-15, rtol=4 * np.finfo(float).eps)
+        sigma = optimize.brentq(dv, best, hi, **tol)
     elif 0 < j < SIGMA_GRID - 1:  # noisy derivative: bounded scalar search on V
-        res = optimize.minimize_scalar(
-            lambda s: (v_eval(bl, s, jbar) or VEval(math.inf, np.zeros(0), 0, 0)).V,
-            bounds=(lo, hi), method="bounded", options={"xatol": 1e-12})
-        sigma = float(res.x)
+        res = optimize.minimize_scalar(vv, bounds=(lo, hi), method="bounded",
+                                       options={"xatol": 1e-12})
+        if vv(float(res.x)) < vals_a[j]:
+            sigma = float(res.x)
     ev = v_eval(bl, sigma, jbar)
     if ev is None:
         return None
@@ -300,63 +372,66 @@ def step2_affine(bl: Blocks, theta: np.ndarray) -> Affine:
     ``sum_{m=0}^{na} a_bar_m r(|j - m|) = h_j`` with ``a_bar = [1, a]`` and
     ``h = [Sigma_phi_y  Sigma_phi_y_phi_u] theta - xi_phi_y_y``. The null vector
     is signed so that its ``r(0)`` entry is non-negative (``alpha`` keeps its meaning
-    from one sample to the next).
+    from one sample to the next); ``H^+ h = H^T (H H^T)^-1 h``.
     """
     lay = bl.lay
     na = lay.na
-    abar = np.concatenate([[1.0], theta[:na]])
-    H = np.zeros((na, na + 1))
-    for j in range(1, na + 1):
-        for m in range(na + 1):
-            H[j - 1, abs(j - m)] += abar[m]
-    k = na + 1
-    S = bl.Sphibar
-    # rows of phi_y inside phi_bar are 1..na; columns of phi are [1..na, k..]
-    cols = np.concatenate([np.arange(1, k), np.arange(k, k + lay.nb)])
-    h = S[1:k][:, cols] @ theta + S[1:k, 0]  # xi_{phi_y y} = -E[phi_y z_0] = -S[1:k, 0]
-    _, _, vt = np.linalg.svd(H)
-    N = vt[-1].copy()
-    lead = int(np.argmax(np.abs(N) > 1e-12 * np.abs(N).max())) if N[0] == 0.0 else 0
-    if N[lead] < 0:
-        N = -N
-    rho0 = np.linalg.lstsq(H, h, rcond=None)[0]
-    return Affine(H=H, h=h, N=N, rho0=rho0, T1=linalg.toeplitz(N), T0=linalg.toeplitz(rho0))
+    abar = np.empty(na + 1)
+    abar[0] = 1.0
+    abar[1:] = theta[:na]
+    H = lay.H_idx @ abar
+    # rows of phi_y inside z are 1..na; xi_{phi_y y} = -E[phi_y z_0]
+    C = bl.C
+    h = C[1:na + 1][:, lay.phi] @ theta + C[1:na + 1, 0]
+    if na == 1:
+        N = np.array([1.0, -H[0, 0]])
+    else:
+        _, _, vt = np.linalg.svd(H)
+        N = vt[-1].copy()
+        if N[0] < 0 or (N[0] == 0.0 and N[np.argmax(np.abs(N))] < 0):
+            N = -N
+    N = N / math.sqrt(float(N @ N))
+    rho0 = H.T @ _solve(H @ H.T, h)
+    return Affine(H=H, h=h, N=N, rho0=rho0, T1=lay.toeplitz(N), T0=lay.toeplitz(rho0))
 
 
 def schur_y(bl: Blocks) -> np.ndarray | None:
     """Upper bound of eq. (63): ``Sigma_ybar - Sigma_ybar_u Sigma_u^-1 Sigma_u_ybar``."""
-    try:
-        c = linalg.cho_factor(bl.Su, check_finite=False)
-    except linalg.LinAlgError:
+    if not _is_pd(bl.Su):
         return None
-    Sy = bl.Sybar - bl.Syu @ linalg.cho_solve(c, bl.Syu.T, check_finite=False)
+    Sy = bl.Sybar - bl.Syu @ _solve(bl.Su, bl.Syu.T)
     return 0.5 * (Sy + Sy.T)
 
 
 def varsigma(bl: Blocks, aff: Affine, alpha: float) -> float | None:
     """``varsigma_k(alpha) = lambda_min(B_k(alpha))`` of eq. (41) with eq. (21)."""
-    T = aff.T0 + alpha * aff.T1
-    try:
-        c = linalg.cho_factor(bl.Sybar - T, check_finite=False)
-    except linalg.LinAlgError:
+    F = bl.Sybar - (aff.T0 + alpha * aff.T1)
+    if not _is_pd(F):
         return None
-    Bm = bl.Su - bl.Syu.T @ linalg.cho_solve(c, bl.Syu, check_finite=False)
-    val = float(np.linalg.eigvalsh(0.5 * (Bm + Bm.T))[0])
+    Bm = bl.Su - bl.Syu.T @ _solve(F, bl.Syu)
+    val = _lmin(Bm)
     return val if math.isfinite(val) else None
-
-
-def _is_pd(M: np.ndarray) -> bool:
-    try:
-        linalg.cho_factor(M, check_finite=False)
-    except linalg.LinAlgError:
-        return False
-    return True
 
 
 def feasible(aff: Affine, Sy: np.ndarray, alpha: float) -> bool:
     """Eq. (63): ``0 < T(rho(alpha)) < Sy``."""
     T = aff.T0 + alpha * aff.T1
     return _is_pd(T) and _is_pd(Sy - T)
+
+
+def _gen_interval(T0: np.ndarray, T1: np.ndarray, Sy: np.ndarray) -> tuple[float, float] | None:
+    """``{alpha : 0 < T0 + alpha T1 < Sy}`` when ``T1`` is positive definite.
+
+    With ``T1 = L L^T``: ``alpha > lambda_max(-L^-1 T0 L^-T)`` and
+    ``alpha < lambda_min(L^-1 (Sy - T0) L^-T)``.
+    """
+    L = _chol(T1)
+    if L is None:
+        return None
+    Li = _inv(L)
+    lo = _lmax(-(Li @ T0 @ Li.T))
+    hi = _lmin(Li @ (Sy - T0) @ Li.T)
+    return (lo, hi) if hi > lo else None
 
 
 def _interval_from(aff: Affine, Sy: np.ndarray, alpha_f: float) -> tuple[float, float] | None:
@@ -369,11 +444,10 @@ def _interval_from(aff: Affine, Sy: np.ndarray, alpha_f: float) -> tuple[float, 
     lo, hi = -math.inf, math.inf
     T = aff.T0 + alpha_f * aff.T1
     for base, sign in ((T, 1.0), (Sy - T, -1.0)):
-        try:
-            L = linalg.cholesky(base, lower=True, check_finite=False)
-        except linalg.LinAlgError:
+        L = _chol(base)
+        if L is None:
             return None
-        Li = linalg.solve_triangular(L, np.eye(L.shape[0]), lower=True, check_finite=False)
+        Li = _inv(L)
         M = sign * (Li @ aff.T1 @ Li.T)
         mu = np.linalg.eigvalsh(0.5 * (M + M.T))
         for m in mu:
@@ -389,17 +463,25 @@ def _interval_from(aff: Affine, Sy: np.ndarray, alpha_f: float) -> tuple[float, 
 def alpha_interval(aff: Affine, Sy: np.ndarray) -> tuple[float, float] | None:
     """Feasible ``alpha`` interval of eq. (63), or ``None`` when it is empty.
 
-    ``min(lambda_min(T), lambda_min(Sy - T))`` is concave in ``alpha`` (``T`` is
-    affine in it), so a bounded scalar search finds a feasible point if there is one;
-    ``alpha`` is bounded by ``|alpha| <= ||rho|| <= sqrt(na+1) max diag(Sy)``.
+    Closed form when ``toeplitz(N)`` is definite (:func:`_gen_interval`; always so
+    for ``na = 1`` with a stable ``A``). Otherwise ``min(lambda_min(T),
+    lambda_min(Sy - T))`` is concave in ``alpha`` (``T`` is affine in it), so a bounded
+    scalar search finds a feasible point if there is one, and
+    :func:`_interval_from` gives the exact ends; ``alpha`` is bounded by
+    ``|alpha| <= ||rho|| <= sqrt(na+1) max diag(Sy)``.
     """
+    if _is_pd(aff.T1):
+        return _gen_interval(aff.T0, aff.T1, Sy)
+    if _is_pd(-aff.T1):
+        iv = _gen_interval(aff.T0, -aff.T1, Sy)
+        return None if iv is None else (-iv[1], -iv[0])
     R = math.sqrt(aff.N.size) * float(np.max(np.diag(Sy))) + float(np.abs(aff.rho0).sum())
     if not (math.isfinite(R) and R > 0):
         return None
 
     def neg_margin(a: float) -> float:
         T = aff.T0 + a * aff.T1
-        return -min(float(np.linalg.eigvalsh(T)[0]), float(np.linalg.eigvalsh(Sy - T)[0]))
+        return -min(_lmin(T), _lmin(Sy - T))
 
     res = optimize.minimize_scalar(neg_margin, bounds=(-R, R), method="bounded",
                                    options={"xatol": 1e-10 * R})
