@@ -1,0 +1,142 @@
+"""Time-evolution pictures: parameters and noise variances against samples.
+
+* :func:`draw_series` — RFS paper Fig. 2: one panel per component of the main
+  parameter vector (θ = a1.., b1..) and per noise variance, every session
+  overlaid (offline Frisch, RAFS, RFS, RLS on the same data), truth dashed.
+  This is also the generic picture of any kind: its main estimate key (see
+  :data:`wire.summary.MAIN_KEYS`) and scalar noise keys over its history.
+* :func:`draw_current` — a bar chart of the current estimate when there is no
+  history to draw a time evolution from.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from wire.summary import main_value
+
+from .plot_common import (
+    NOISE_KEYS,
+    PlotError,
+    Series,
+    as_array,
+    colour,
+    is_number,
+    label_of,
+    param_labels,
+    truth_for,
+)
+
+# Numeric keys that are bookkeeping, not estimates.
+SKIP_KEYS = {"samples", "regressors", "stream_samples", "windows", "windows_rejected", "n_eff",
+             "time", "version"}
+MAX_PANELS = 12
+
+
+def series_keys(series: Sequence[Series], keys: Sequence[str] | None = None
+                ) -> list[tuple[str, int]]:
+    """``[(key, component)]`` panels to draw: the main vector, then noise variances."""
+    if keys:
+        chosen = list(keys)
+    else:
+        chosen = []
+        for s in series:
+            main, _ = main_value(s.latest)
+            if main and main not in chosen:
+                chosen.append(main)
+        for key in NOISE_KEYS:
+            if any(s.has(key) and is_number(s.latest.get(key)) for s in series):
+                chosen.append(key)
+        if not chosen:
+            chosen = _numeric_keys(series[0].latest)[:6]
+    panels: list[tuple[str, int]] = []
+    for key in chosen:
+        d = max((s.values(key).shape[1] for s in series if s.has(key)), default=0)
+        panels += [(key, c) for c in range(d)]
+    if not panels:
+        raise PlotError("no numeric estimate to draw over time")
+    return panels[:MAX_PANELS]
+
+
+def _numeric_keys(est: dict[str, Any]) -> list[str]:
+    out = []
+    for key, value in sorted(est.items()):
+        arr = as_array(value)
+        if key in SKIP_KEYS or arr is None or arr.ndim > 1 or arr.size == 0 or arr.size > 8:
+            continue
+        out.append(key)
+    return out
+
+
+def _grid(n: int) -> tuple[int, int]:
+    cols = 1 if n == 1 else 2 if n <= 4 else 3
+    return math.ceil(n / cols), cols
+
+
+def draw_series(fig: Any, series: Sequence[Series], *, truth: Any = None,
+                keys: Sequence[str] | None = None, title: str | None = None) -> None:
+    """One panel per estimated quantity; every session overlaid on each panel."""
+    panels = series_keys(series, keys)
+    rows, cols = _grid(len(panels))
+    axes = fig.subplots(rows, cols, sharex=True, squeeze=False).reshape(-1)
+    multi = len(series) > 1
+    for ax, (key, comp) in zip(axes, panels, strict=False):
+        d = max(s.values(key).shape[1] for s in series if s.has(key))
+        for si, s in enumerate(series):
+            if not s.has(key):
+                continue
+            y = s.values(key)
+            if y.shape[1] <= comp:
+                continue
+            style = "-" if len(s.x) > 1 else "o"
+            ax.plot(s.x, y[:, comp], style, color=colour(si), lw=1.3, ms=4,
+                    label=label_of(s, multi))
+        t = truth_for(truth, key, d, series[0])
+        if t is not None and comp < t.size:
+            ax.axhline(t[comp], color="black", ls="--", lw=1.0, label="true value")
+        ref = next(s for s in series if s.has(key))
+        ax.set_title(param_labels(key, d, ref.config, ref.latest)[comp], fontsize="medium")
+        ax.grid(True, alpha=0.3)
+    for ax in axes[len(panels):]:
+        ax.set_visible(False)
+    for idx in range(len(panels)):
+        if idx + cols >= len(panels):     # the lowest visible panel of its column
+            axes[idx].set_xlabel(series[0].xlabel)
+            axes[idx].xaxis.set_tick_params(labelbottom=True)
+    axes[0].legend(loc="best", fontsize="small")
+    names = ", ".join(sorted({s.kind for s in series}))
+    fig.suptitle(title or f"Estimates over time ({names})")
+
+
+def draw_current(fig: Any, series: Sequence[Series], *, truth: Any = None,
+                 keys: Sequence[str] | None = None, title: str | None = None) -> None:
+    """Bars of the current estimate's components (no history to draw a trend)."""
+    panels = series_keys(series, keys)
+    labels: list[str] = []
+    ax = fig.add_subplot(1, 1, 1)
+    width = 0.8 / len(series)
+    for si, s in enumerate(series):
+        vals = []
+        for key, comp in panels:
+            y = s.values(key)[-1] if s.has(key) else np.array([])
+            vals.append(float(y[comp]) if comp < y.size else np.nan)
+        xs = np.arange(len(panels)) + si * width - 0.4 + width / 2
+        ax.bar(xs, vals, width=width, color=colour(si), label=label_of(s, len(series) > 1))
+    for key, comp in panels:
+        d = max(s.values(key).shape[1] for s in series if s.has(key))
+        labels.append(param_labels(key, d, series[0].config, series[0].latest)[comp])
+        t = truth_for(truth, key, d, series[0])
+        if t is not None and comp < t.size:
+            k = len(labels) - 1
+            ax.plot([k - 0.45, k + 0.45], [t[comp]] * 2, color="black", ls="--", lw=1.2,
+                    label="true value" if k == 0 else None)
+    ax.set_xticks(np.arange(len(panels)), labels, rotation=30 if len(panels) > 6 else 0)
+    ax.axhline(0, color="grey", lw=0.6)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    samples = series[0].latest.get("samples")
+    ax.set_title(title or f"Current estimate ({series[0].kind}, {samples} samples)")
