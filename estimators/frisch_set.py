@@ -58,6 +58,7 @@ __all__ = [
     "reference_vertices",
     "simplex_volume_eq8",
     "solution_sets",
+    "window_boxes",
 ]
 
 
@@ -130,25 +131,58 @@ def kalman_test(precision: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return margin > 0.0, margin
 
 
-def _cholesky_stack(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Cholesky factors of a stack; matrices that are not positive definite get ok=False."""
+def _positive_definite(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cholesky factors of a stack and which matrices are positive definite.
+
+    One stacked call in the usual case; a per-matrix pass only when some
+    matrix of the stack is not positive definite (or not finite). Matrices
+    that fail are replaced by the identity in the returned ``work`` stack so
+    that later stacked calls cannot raise.
+    """
     k, n, _ = cov.shape
-    finite = np.isfinite(cov).all(axis=(1, 2))
-    work = np.where(finite[:, None, None], cov, np.eye(n))
-    try:
-        return np.linalg.cholesky(work), finite
-    except np.linalg.LinAlgError:
-        pass
-    ok = finite.copy()
-    chol = np.empty_like(work)
+    if np.isfinite(cov).all():
+        try:
+            return np.ones(k, dtype=bool), np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            pass
+    ok = np.isfinite(cov).all(axis=(1, 2))
+    chol = np.empty_like(cov)
     eye = np.eye(n)
     for i in range(k):
         try:
-            chol[i] = np.linalg.cholesky(work[i])
+            chol[i] = np.linalg.cholesky(cov[i]) if ok[i] else eye
         except np.linalg.LinAlgError:
             ok[i] = False
             chol[i] = eye
-    return chol, ok
+    return ok, chol
+
+
+def window_boxes(cov: np.ndarray, normalize: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Simplex bounding boxes of a stack (K, n, n): the lean path for BBRF windows.
+
+    Returns ``(usable, maxcor_one, lower, upper)``: ``usable`` = positive
+    definite with every OLS vertex finite; ``lower``/``upper`` (K, n-1) are
+    the simplex bounds l, u [BBRF Definition 3] of the vertices
+    ``P e_j / P_kj`` [BBRF eq. 6, 10]. Kalman's test [GDS Theorem 2] is
+    evaluated as "all vertices in one open orthant": ``s_i s_j P_ij > 0`` for
+    some signs s holds exactly when every P_jk is nonzero and, for each
+    coordinate i, ``P_ji / P_jk`` has the same nonzero sign for all j
+    (take ``s_i`` = that sign; ``P_jj > 0`` forces ``sign P_jk = s_j``), i.e.
+    when no free coordinate of the box straddles 0.
+    """
+    cov = np.asarray(cov, dtype=np.float64)
+    k, n, _ = cov.shape
+    ok, _ = _positive_definite(cov)
+    work = cov if ok.all() else np.where(ok[:, None, None], cov, np.eye(n))
+    p = np.linalg.inv(work)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        v = p / p[:, :, normalize, None]               # row j of P (= column j) / P_jk
+    lower = np.delete(v.min(axis=1), normalize, axis=1)
+    upper = np.delete(v.max(axis=1), normalize, axis=1)
+    usable = ok & np.isfinite(lower).all(axis=1) & np.isfinite(upper).all(axis=1)
+    maxcor = usable & ((lower > 0.0) | (upper < 0.0)).all(axis=1)
+    return usable, maxcor, lower, upper
 
 
 def solution_sets(cov: np.ndarray, normalize: int) -> SolutionSets:
@@ -164,9 +198,9 @@ def solution_sets(cov: np.ndarray, normalize: int) -> SolutionSets:
     if not 0 <= normalize < n:
         raise ValueError(f"normalize must be in [0, {n}), got {normalize}")
     free = free_indices(n, normalize)
-    chol, ok = _cholesky_stack(cov)
-    # Symmetrise so that rounding in the two triangles cannot disagree in sign.
+    ok, chol = _positive_definite(cov)
     p = np.linalg.inv(np.where(ok[:, None, None], cov, np.eye(n)))
+    # Symmetrise so that rounding in the two triangles cannot disagree in sign.
     p = 0.5 * (p + np.swapaxes(p, 1, 2))
     diag_p = np.diagonal(p, axis1=1, axis2=2)
     ok &= np.isfinite(p).all(axis=(1, 2)) & (diag_p > 0).all(axis=1)

@@ -28,7 +28,7 @@ import numpy as np
 
 from .base import Config, Estimator, check_bool, check_choice, check_float, check_int
 from .errors import ConfigError, RowsError
-from .frisch_set import box_volume, free_indices, frisch_set, solution_sets
+from .frisch_set import box_volume, free_indices, frisch_set, window_boxes
 from .registry import register
 
 __all__ = [
@@ -152,109 +152,144 @@ def _moments_update(weight: float, mean: np.ndarray, scatter: np.ndarray, x: np.
     ``gamma_k = 1 / sum beta_i``, which is what is stored: ``weight = sum beta``,
     ``scatter = sum beta x x^T`` (about zero) or, with ``demean``, the weighted
     scatter about the weighted mean, merged batch-wise (Chan et al.) so that
-    a large offset does not cancel catastrophically.
+    a large offset does not cancel catastrophically. Without ``demean`` the
+    mean is not needed and stays as given.
     """
     r = x.shape[0]
     if lam == 1.0:
-        w = np.ones(r)
+        w = None
         decay = 1.0
+        wb = float(r)
+        xw = x
     else:
         w = lam ** np.arange(r - 1, -1, -1, dtype=np.float64)
         decay = lam**r
-    wb = float(w.sum())
+        wb = float(w.sum())
+        xw = x * w[:, None]
     old_w = decay * weight
     new_w = old_w + wb
-    xw = x * w[:, None]
+    if not demean:                           # the mean is not needed (kept at 0)
+        return new_w, mean, decay * scatter + xw.T @ x
     mean_b = xw.sum(axis=0) / wb
-    if demean:
-        xc = x - mean_b
-        scat_b = (xc * w[:, None]).T @ xc
-        delta = mean_b - mean
-        new_scatter = decay * scatter + scat_b + (old_w * wb / new_w) * np.outer(delta, delta)
-    else:
-        new_scatter = decay * scatter + xw.T @ x
+    xc = x - mean_b
+    scat_b = (xc if w is None else xc * w[:, None]).T @ xc
+    delta = mean_b - mean
+    new_scatter = decay * scatter + scat_b + (old_w * wb / new_w) * np.outer(delta, delta)
     new_mean = mean + (wb / new_w) * (mean_b - mean)
     return new_w, new_mean, new_scatter
 
 
 # ----------------------------------------------------------------- P^2 sketch
-def _p2_init(probs: np.ndarray) -> dict[str, Any]:
-    s = probs.shape[0]
+#: Window bounds kept exactly before the P^2 markers take over (per stream).
+P2_EXACT = 200
+
+
+def _p2_init(n_streams: int) -> dict[str, Any]:
     return {
-        "q": np.zeros((s, 5)),
-        "pos": np.zeros((s, 5)),
-        "want": np.zeros((s, 5)),
+        "exact": np.zeros((n_streams, 0)),   # first P2_EXACT observations, then empty
+        "q": np.zeros((n_streams, 5)),       # marker heights
+        "pos": np.zeros((n_streams, 5)),     # marker positions (ranks, 1-based)
+        "want": np.zeros((n_streams, 5)),    # desired marker positions
         "count": 0,
     }
 
 
-def _p2_increments(probs: np.ndarray) -> np.ndarray:
-    p = probs[:, None]
-    return np.hstack([np.zeros_like(p), p / 2, p, (1 + p) / 2, np.ones_like(p)])
+def _p2_increments(p: float) -> list[float]:
+    return [0.0, p / 2, p, (1 + p) / 2, 1.0]
+
+
+def _p2_start(values: np.ndarray, p: float) -> tuple[list[float], list[float], list[float]]:
+    """P^2 markers from an exact sample: order statistics at the desired ranks."""
+    v = np.sort(values)
+    count = v.shape[0]
+    want = [1.0 + (count - 1) * d for d in _p2_increments(p)]
+    pos = [float(min(max(round(w), 1), count)) for w in want]
+    for i in (1, 2, 3):                      # positions must stay strictly increasing
+        pos[i] = min(max(pos[i], pos[i - 1] + 1.0), count - (4 - i))
+    q = [float(v[int(r) - 1]) for r in pos]
+    return q, pos, want
+
+
+def _p2_stream(q: list[float], pos: list[float], want: list[float], p: float,
+               xs: list[float]) -> None:
+    """Feed one stream's observations to its P^2 markers, in place [P2, Box 1]."""
+    inc = _p2_increments(p)
+    for x in xs:
+        if x < q[0]:
+            q[0] = x
+            k = 0
+        elif x < q[1]:
+            k = 0
+        elif x < q[2]:
+            k = 1
+        elif x < q[3]:
+            k = 2
+        else:
+            k = 3
+            if x > q[4]:
+                q[4] = x
+        for i in range(k + 1, 5):
+            pos[i] += 1.0
+        for i in range(5):
+            want[i] += inc[i]
+        for i in (1, 2, 3):
+            d = want[i] - pos[i]
+            if ((d >= 1.0 and pos[i + 1] - pos[i] > 1.0)
+                    or (d <= -1.0 and pos[i - 1] - pos[i] < -1.0)):
+                s = 1.0 if d > 0 else -1.0
+                n_m, n_0, n_p = pos[i - 1], pos[i], pos[i + 1]
+                q_m, q_0, q_p = q[i - 1], q[i], q[i + 1]
+                parab = q_0 + s / (n_p - n_m) * ((n_0 - n_m + s) * (q_p - q_0) / (n_p - n_0)
+                                                 + (n_p - n_0 - s) * (q_0 - q_m) / (n_0 - n_m))
+                if q_m < parab < q_p:
+                    q[i] = parab
+                else:
+                    j = i + int(s)
+                    q[i] = q_0 + s * (q[j] - q_0) / (pos[j] - n_0)
+                pos[i] = n_0 + s
 
 
 def _p2_feed(sketch: dict[str, Any], probs: np.ndarray, obs: np.ndarray) -> dict[str, Any]:
-    """Feed observations ``obs`` (T, S), one per stream, to S P^2 sketches [P2].
+    """Feed observations ``obs`` (T, S), one column per stream, to S quantile sketches.
 
-    Each stream keeps five markers (heights ``q``, positions ``pos``, desired
-    positions ``want``); the middle marker estimates the quantile ``probs``.
-    Bounded memory, deterministic and order-dependent only through the
-    sequence of observations (so any split of the stream gives the same
-    sketch). Returns a new sketch; the input is not modified.
+    The first :data:`P2_EXACT` observations of every stream are kept and give
+    exact quantiles; then each stream switches to the P^2 algorithm [P2]: five
+    markers (heights, positions, desired positions) started from the exact
+    order statistics, O(1) memory and time per observation. Deterministic:
+    any split of the observation sequence gives the same sketch. Returns a new
+    sketch; the input is not modified.
     """
-    q = sketch["q"].copy()
-    pos = sketch["pos"].copy()
-    want = sketch["want"].copy()
     count = int(sketch["count"])
-    inc = _p2_increments(probs)
-    rows = np.arange(q.shape[0])
-    cells = np.arange(5)[None, :]
-    for x in obs:
-        if count < 5:
-            q[:, count] = x
-            count += 1
-            if count == 5:
-                q.sort(axis=1)
-                pos[:] = np.arange(1.0, 6.0)
-                want[:] = 1.0 + 4.0 * inc
-            continue
-        count += 1
-        k = (x[:, None] >= q[:, 1:4]).sum(axis=1)        # cell 0..3 holding x
-        q[:, 0] = np.minimum(q[:, 0], x)
-        q[:, 4] = np.maximum(q[:, 4], x)
-        pos += cells > k[:, None]
-        want += inc
-        for i in (1, 2, 3):
-            d = want[:, i] - pos[:, i]
-            up = (d >= 1.0) & (pos[:, i + 1] - pos[:, i] > 1.0)
-            down = (d <= -1.0) & (pos[:, i - 1] - pos[:, i] < -1.0)
-            move = up | down
-            if not move.any():
-                continue
-            s = np.where(up, 1.0, -1.0)
-            n_m, n_0, n_p = pos[:, i - 1], pos[:, i], pos[:, i + 1]
-            q_m, q_0, q_p = q[:, i - 1], q[:, i], q[:, i + 1]
-            parab = q_0 + s / (n_p - n_m) * ((n_0 - n_m + s) * (q_p - q_0) / (n_p - n_0)
-                                             + (n_p - n_0 - s) * (q_0 - q_m) / (n_0 - n_m))
-            j = i + s.astype(np.intp)
-            linear = q_0 + s * (q[rows, j] - q_0) / (pos[rows, j] - n_0)
-            new = np.where((q_m < parab) & (parab < q_p), parab, linear)
-            q[:, i] = np.where(move, new, q_0)
-            pos[:, i] += np.where(move, s, 0.0)
-    return {"q": q, "pos": pos, "want": want, "count": count}
+    t = obs.shape[0]
+    out = {key: (val.copy() if isinstance(val, np.ndarray) else val)
+           for key, val in sketch.items()}
+    take = min(max(P2_EXACT - count, 0), t)
+    if take:
+        out["exact"] = np.hstack([sketch["exact"], obs[:take].T])
+    count += take
+    rest = obs[take:]
+    if count == P2_EXACT and out["exact"].shape[1]:
+        for s in range(obs.shape[1]):
+            q, pos, want = _p2_start(out["exact"][s], float(probs[s]))
+            out["q"][s], out["pos"][s], out["want"][s] = q, pos, want
+        out["exact"] = np.zeros((obs.shape[1], 0))
+    if rest.shape[0]:
+        q_all, pos_all, want_all = out["q"].tolist(), out["pos"].tolist(), out["want"].tolist()
+        for s, xs in enumerate(rest.T.tolist()):
+            _p2_stream(q_all[s], pos_all[s], want_all[s], float(probs[s]), xs)
+        out["q"], out["pos"], out["want"] = np.array(q_all), np.array(pos_all), np.array(want_all)
+        count += rest.shape[0]
+    out["count"] = count
+    return out
 
 
 def _p2_value(sketch: dict[str, Any], probs: np.ndarray) -> np.ndarray:
-    """Current quantile estimates (exact interpolated quantiles below 5 observations)."""
+    """Current quantile estimates: exact while the exact buffer is in use, then P^2."""
     count = int(sketch["count"])
-    q = sketch["q"]
-    if count >= 5:
-        return q[:, 2].copy()
-    vals = np.sort(q[:, :count], axis=1)
-    out = np.empty(q.shape[0])
-    for s in range(q.shape[0]):
-        out[s] = np.quantile(vals[s], probs[s])
-    return out
+    if count > P2_EXACT or (count == P2_EXACT and sketch["exact"].shape[1] == 0):
+        return sketch["q"][:, 2].copy()
+    vals = sketch["exact"]
+    return np.array([np.quantile(vals[s], probs[s]) for s in range(vals.shape[0])])
 
 
 # ======================================================================= frisch
@@ -510,7 +545,7 @@ class BBRF(Estimator):
         self._tot_w = 0.0
         self._tot_mean = np.zeros(n)
         self._tot_scatter = np.zeros((n, n))
-        self._sketch = _p2_init(self._probs)
+        self._sketch = _p2_init(2 * n - 2)
         self._ring_lo = np.zeros((0, n - 1))   # expiry: bounds of the last accepted windows
         self._ring_hi = np.zeros((0, n - 1))
 
@@ -530,6 +565,7 @@ class BBRF(Estimator):
             "tot_w": float(self._tot_w),
             "tot_mean": self._tot_mean.copy(),
             "tot_scatter": self._tot_scatter.copy(),
+            "p2_exact": self._sketch["exact"].copy(),
             "p2_q": self._sketch["q"].copy(),
             "p2_pos": self._sketch["pos"].copy(),
             "p2_want": self._sketch["want"].copy(),
@@ -558,8 +594,10 @@ class BBRF(Estimator):
         self._tot_w = float(data["tot_w"])
         self._tot_mean = arr("tot_mean", (n,))
         self._tot_scatter = arr("tot_scatter", (n, n))
-        self._sketch = {"q": arr("p2_q", (2 * n - 2, 5)), "pos": arr("p2_pos", (2 * n - 2, 5)),
-                        "want": arr("p2_want", (2 * n - 2, 5)), "count": int(data["p2_count"])}
+        s = 2 * n - 2
+        self._sketch = {"exact": arr("p2_exact", (s, -1)), "q": arr("p2_q", (s, 5)),
+                        "pos": arr("p2_pos", (s, 5)), "want": arr("p2_want", (s, 5)),
+                        "count": int(data["p2_count"])}
         self._ring_lo = arr("ring_lo", (-1, n - 1))
         self._ring_hi = arr("ring_hi", (-1, n - 1))
 
@@ -651,9 +689,8 @@ class BBRF(Estimator):
         if covs.shape[0]:
             if self._noise is not None:
                 covs = covs + self._noise
-            sets = solution_sets(covs, cfg.normalize)
-            usable = sets.ok & sets.bounded
-            accepted = usable & sets.maxcor_one if cfg.reject_maxcor else usable
+            usable, maxcor, w_lo, w_hi = window_boxes(covs, cfg.normalize)
+            accepted = usable & maxcor if cfg.reject_maxcor else usable
             n_acc = int(accepted.sum())
             degenerate += int((~usable).sum())
             rejected += int((usable & ~accepted).sum())
@@ -661,8 +698,8 @@ class BBRF(Estimator):
             last_cov = covs[-1].copy()
             has_last = True
             if n_acc:
-                lo = sets.lower[accepted]
-                hi = sets.upper[accepted]
+                lo = w_lo if n_acc == covs.shape[0] else w_lo[accepted]
+                hi = w_hi if n_acc == covs.shape[0] else w_hi[accepted]
                 gamma = np.maximum(gamma, lo.max(axis=0))
                 mu = np.minimum(mu, hi.min(axis=0))
                 if cfg.expiry:
@@ -686,6 +723,8 @@ class BBRF(Estimator):
 
     def _robust_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         n1 = self.config.n - 1
+        if self.config.coverage == 1.0:          # the 1-quantile of the lowers is their max
+            return self._strict_bounds()
         if self.config.expiry:
             c = self.config.coverage
             return (np.quantile(self._ring_lo, c, axis=0),
@@ -765,8 +804,6 @@ class BBRF(Estimator):
         )
         if empty.any():
             flags.append("empty_box")
-        if cfg.intersection == "robust" and not cfg.expiry and self._sketch["count"] < 5:
-            flags.append("few_windows")
         if flags:
             out["flags"] = flags
         return out
