@@ -1,0 +1,299 @@
+"""Snapshots: every session's config, exact estimator state and stream positions.
+
+A snapshot file is written atomically (write a temporary file next to it,
+fsync, rename over the old one, fsync the directory), so a crash at any moment
+leaves either the previous snapshot or the new one, never a mix. Layout::
+
+    b"FRISCHSNAP\\n" | u64 little-endian payload length | u32 crc32 | payload
+
+where payload is a ``wire`` msgpack map ``{magic, format, daemon, prefix, owns,
+time, sessions: [record...]}``. A record holds the session name, kind, the
+estimator's ``state()`` (itself wire-encoded, numpy arrays exact), the stream
+counters, every publisher's next expected row (``seq``) in LRU order, the
+error counts and the version. The state is encoded under the session lock, so
+state and publisher positions always belong to the same instant: after a crash
+the first message of a known publisher reports as ``missing`` exactly the rows
+acknowledged after the snapshot.
+
+Records this daemon cannot restore (a name it no longer owns, a kind that is
+not installed, a limit) are *carried*: kept verbatim and written into every
+later snapshot, so a configuration change never silently deletes data.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import threading
+import time
+import zlib
+from typing import TYPE_CHECKING, Any
+
+import estimators
+import wire
+
+from . import logs
+
+if TYPE_CHECKING:
+    import zenoh
+
+    from .daemon import Daemon
+    from .session import Session
+
+HEADER = b"FRISCHSNAP\n"
+MAGIC = "frisch-snapshot"
+FORMAT = 1
+_LEN = struct.Struct("<QI")
+
+
+class SnapshotError(Exception):
+    """A snapshot file that cannot be read (corrupt, truncated, wrong format)."""
+
+
+# ------------------------------------------------------------------ records
+def session_record(sess: Session) -> dict[str, Any]:
+    """One session, consistent: everything is copied under the session lock."""
+    with sess.lock:
+        state = wire.encode(sess.estimator.state())
+        return {
+            "name": sess.name, "kind": sess.kind, "state": state,
+            "stream": dict(sess.stream), "publishers": [[p, int(pos)] for p, pos in
+                                                       sess.publishers.items()],
+            "errors": dict(sess.errors), "version": int(sess.version),
+            "created": sess.created, "last_update": sess.last_update,
+            "samples": int(sess.estimator.samples),
+        }
+
+
+def apply_record(sess: Session, rec: dict[str, Any]) -> None:
+    """Stream counters and publisher positions of ``rec`` onto a fresh session."""
+    with sess.lock:
+        for key, value in (rec.get("stream") or {}).items():
+            if key in sess.stream and isinstance(value, int):
+                sess.stream[key] = value
+        sess.publishers.clear()
+        for pub, pos in rec.get("publishers") or []:
+            sess.publishers[str(pub)] = int(pos)
+        sess.errors = {str(k): int(v) for k, v in (rec.get("errors") or {}).items()}
+        sess.version = int(rec.get("version", 0))
+        sess.published_version = -1          # publish the restored estimate once
+        sess.created = float(rec.get("created", sess.created))
+        sess.last_update = float(rec.get("last_update", 0.0))
+
+
+# -------------------------------------------------------------------- files
+def encode_file(doc: dict[str, Any]) -> bytes:
+    payload = wire.encode(doc)
+    return HEADER + _LEN.pack(len(payload), zlib.crc32(payload)) + payload
+
+
+def decode_file(data: bytes) -> dict[str, Any]:
+    if not data.startswith(HEADER):
+        raise SnapshotError("not a frisch snapshot (bad header)")
+    head = len(HEADER) + _LEN.size
+    if len(data) < head:
+        raise SnapshotError("truncated snapshot header")
+    size, crc = _LEN.unpack_from(data, len(HEADER))
+    payload = data[head:]
+    if len(payload) != size:
+        raise SnapshotError(f"truncated snapshot: {len(payload)} of {size} payload bytes")
+    if zlib.crc32(payload) != crc:
+        raise SnapshotError("snapshot checksum mismatch")
+    try:
+        doc = wire.decode(payload)
+    except wire.WireError as exc:
+        raise SnapshotError(f"undecodable snapshot: {exc}") from None
+    if not isinstance(doc, dict) or doc.get("magic") != MAGIC:
+        raise SnapshotError("not a frisch snapshot (bad magic)")
+    if doc.get("format") != FORMAT:
+        raise SnapshotError(f"unsupported snapshot format {doc.get('format')!r}")
+    return doc
+
+
+def read_snapshot(path: str) -> dict[str, Any]:
+    with open(path, "rb") as fh:
+        return decode_file(fh.read())
+
+
+def record_state(rec: dict[str, Any]) -> dict[str, Any]:
+    """The estimator ``state()`` stored in a record (arrays exact)."""
+    return wire.decode(rec["state"])
+
+
+def write_atomic(path: str, data: bytes) -> None:
+    """Write, fsync, rename, fsync the directory. Mode 0600 (state is data)."""
+    directory = os.path.dirname(os.path.abspath(path))
+    tmp = os.path.join(directory, f".{os.path.basename(path)}.{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    try:
+        view = memoryview(data)
+        while view:
+            n = os.write(fd, view)
+            view = view[n:]
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    try:
+        os.replace(tmp, path)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+    dfd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(dfd)
+    finally:
+        os.close(dfd)
+
+
+# --------------------------------------------------------------- snapshotter
+class Snapshotter:
+    """Restores on start, writes periodically, on request and after stop."""
+
+    def __init__(self, daemon: Daemon, path: str, interval: float) -> None:
+        self.daemon = daemon
+        self.path = path
+        self.interval = interval
+        self.carried: list[dict[str, Any]] = []
+        self.count = 0
+        self.failures = 0
+        self.last: dict[str, Any] = {}
+        self.restored: dict[str, Any] = {}
+        self.last_error = ""
+        self._write_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._queryable: zenoh.Queryable | None = None
+
+    def attach(self) -> Snapshotter:
+        d = self.daemon
+        d.hooks_before_start.append(lambda _d: self.restore())
+        d.hooks_after_start.append(lambda _d: self._start())
+        d.hooks_before_stop.append(lambda _d: self._halt())
+        d.hooks_after_stop.append(lambda _d: self.write("stop"))
+        d.status_extras.append(self.status)
+        return self
+
+    # ---------------------------------------------------------------- restore
+    def restore(self) -> dict[str, Any]:
+        """Load the snapshot file into the daemon (before zenoh starts).
+
+        A missing file is a fresh start; an unreadable one raises
+        :class:`SnapshotError` (the daemon refuses to start rather than
+        overwrite data with an empty snapshot).
+        """
+        t0 = time.perf_counter()
+        if not os.path.exists(self.path):
+            self.restored = {"sessions": 0, "carried": 0, "seconds": 0.0, "file": False}
+            logs.log("snapshot_none", path=self.path)
+            return self.restored
+        doc = read_snapshot(self.path)
+        d = self.daemon
+        restored = 0
+        carried = list(doc.get("carried") or [])
+        for rec in doc.get("sessions") or []:
+            name = rec.get("name")
+            why = None
+            if not isinstance(name, str):
+                why = "bad_record"
+            elif not d.owns(name):
+                why = "not_owned"
+            else:
+                try:
+                    est = estimators.from_state(record_state(rec))
+                    sess = d.insert_session(name, est)
+                    apply_record(sess, rec)
+                    restored += 1
+                except Exception as exc:
+                    why = getattr(exc, "code", None) or type(exc).__name__
+                    logs.log("snapshot_restore_failed", "error", session=name, code=why,
+                             message=str(exc))
+            if why is not None:
+                carried.append(rec)
+                logs.log("snapshot_carried", "warn", session=name, code=why)
+        self.carried = carried
+        self.restored = {"sessions": restored, "carried": len(carried),
+                         "seconds": time.perf_counter() - t0, "file": True,
+                         "time": doc.get("time"), "daemon": doc.get("daemon")}
+        logs.log("snapshot_restored", path=self.path, sessions=restored, carried=len(carried),
+                 seconds=f"{self.restored['seconds']:.4f}", written_by=doc.get("daemon"))
+        return self.restored
+
+    # ------------------------------------------------------------------ write
+    def write(self, reason: str = "manual") -> dict[str, Any]:
+        """Snapshot every session now; returns ``{path, sessions, bytes, seconds, time}``."""
+        with self._write_lock:
+            t0 = time.perf_counter()
+            d = self.daemon
+            try:
+                with d._reg_lock:
+                    sessions = list(d.sessions.values())
+                records = [session_record(s) for s in sessions]
+                doc = {"magic": MAGIC, "format": FORMAT, "daemon": d.cfg.id,
+                       "prefix": d.prefix, "owns": list(d.cfg.owns), "time": time.time(),
+                       "sessions": records, "carried": self.carried}
+                data = encode_file(doc)
+                write_atomic(self.path, data)
+            except Exception as exc:
+                self.failures += 1
+                self.last_error = repr(exc)
+                logs.log("snapshot_failed", "error", path=self.path, code="snapshot_failed",
+                         reason=reason, message=repr(exc))
+                raise
+            self.count += 1
+            self.last = {"path": self.path, "sessions": len(records), "bytes": len(data),
+                         "seconds": time.perf_counter() - t0, "time": doc["time"],
+                         "reason": reason,
+                         "samples": {r["name"]: r["samples"] for r in records}}
+            logs.log("snapshot_written", path=self.path, sessions=len(records), bytes=len(data),
+                     seconds=f"{self.last['seconds']:.4f}", reason=reason)
+            return self.last
+
+    # ----------------------------------------------------------------- thread
+    def _start(self) -> None:
+        d = self.daemon
+        if d.zsession is not None:
+            self._queryable = d.zsession.declare_queryable(
+                wire.daemon_key(d.prefix, d.cfg.id, "snapshot"), self._on_query)
+        if self.interval > 0:
+            self._thread = threading.Thread(target=self._loop, name="frischd-snapshot",
+                                            daemon=True)
+            self._thread.start()
+
+    def _halt(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=30.0)
+        if self._queryable is not None:
+            try:
+                self._queryable.undeclare()
+            except Exception:
+                pass
+            self._queryable = None
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.interval):
+            try:
+                self.write("periodic")
+            except Exception:
+                pass        # counted and logged; try again next period
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        d = self.daemon
+        with query:
+            try:
+                info = self.write("request")
+                query.reply(wire.daemon_key(d.prefix, d.cfg.id, "snapshot"),
+                            wire.encode({"v": wire.VERSION, "daemon": d.cfg.id, **info}))
+            except Exception as exc:
+                query.reply_err(wire.encode_error("snapshot_failed", repr(exc)))
+
+    def status(self) -> dict[str, Any]:
+        last_time = self.last.get("time")
+        return {"snapshot": {
+            "path": self.path, "interval": self.interval, "count": self.count,
+            "failures": self.failures, "last_error": self.last_error or None,
+            "age": None if last_time is None else time.time() - last_time,
+            "last_bytes": self.last.get("bytes"), "last_seconds": self.last.get("seconds"),
+            "last_sessions": self.last.get("sessions"), "restored": self.restored,
+            "carried": len(self.carried),
+        }}
