@@ -1,0 +1,56 @@
+"""The ``--baseline`` receiver: a count-only zenoh subscriber in its own process.
+
+It listens like a daemon does (peer mode on a loopback endpoint), declares one
+wildcard subscriber on ``<prefix>/**/@samples`` whose Python callback only
+counts, and answers ``("count",)`` on its pipe with the number of messages
+received so far. This is the raw zenoh-python figure the service is compared
+with: same publishers, same pattern, same machine, same run.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import traceback
+from typing import Any
+
+import wire
+
+
+def sink_main(conn: Any, spec: dict[str, Any]) -> None:
+    session = None
+    try:
+        import zenoh
+
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("listen/endpoints", json.dumps([spec["endpoint"]]))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        session = zenoh.open(conf)
+        count = [0]
+
+        def on_sample(_sample: Any) -> None:
+            count[0] += 1
+
+        sub = session.declare_subscriber(wire.channel_key(spec["prefix"], "**", "samples"),
+                                         on_sample)
+        conn.send(("ready", {}))
+        deadline = time.monotonic() + float(spec.get("lifetime", 900.0))
+        while time.monotonic() < deadline:
+            if not conn.poll(1.0):
+                continue
+            msg = conn.recv()
+            if msg[0] == "count":
+                conn.send(("count", count[0], time.monotonic()))
+            elif msg[0] == "close":
+                break
+        sub.undeclare()
+    except Exception:
+        try:
+            conn.send(("error", traceback.format_exc(limit=6)))
+        except Exception:
+            pass
+    finally:
+        if session is not None:
+            session.close()
+        conn.close()
