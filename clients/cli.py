@@ -119,6 +119,7 @@ def _read_csv(path: str) -> np.ndarray:
     src = sys.stdin if path == "-" else open(path, encoding="utf-8")  # noqa: SIM115
     try:
         rows = []
+        first = True
         for lineno, line in enumerate(src, 1):
             line = line.strip()
             if not line or line.startswith("#"):
@@ -127,9 +128,11 @@ def _read_csv(path: str) -> np.ndarray:
             try:
                 rows.append([float(f) for f in fields])
             except ValueError:
-                if not rows:           # a header line
+                if first:              # the first line may be a header
+                    first = False
                     continue
                 raise SystemExit(f"{path}:{lineno}: not a number in {line!r}") from None
+            first = False
     finally:
         if src is not sys.stdin:
             src.close()

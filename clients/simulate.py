@@ -12,9 +12,12 @@ import numpy as np
 
 # name -> (kind whose model it is, config passed to simulate, what it is)
 SCENARIOS: dict[str, tuple[str, dict[str, Any], str]] = {
-    "bbrf-paper": ("bbrf", {"n": 3, "m": 20},
-                   "BBRF paper §IV: 1.5 x1 + 1.2 x2 + x3 = 0, x1, x2 ~ N(0, 1), noise-free "
-                   "(add noise_cov=[0.3,0.3,0.3]... analytically, as the paper does)"),
+    "bbrf-paper": ("bbrf", {"n": 3, "m": 20, "noise_cov": [0.3, 0.3, 1.107]},
+                   "BBRF paper §IV: 1.5 x1 + 1.2 x2 + x3 = 0, x1, x2 ~ N(0, 1), exact rows; "
+                   "the paper adds the noise analytically: create the session with "
+                   "noise_cov=[0.3,0.3,1.107]"),
+    "bbrf-noisy": ("bbrf", {"n": 3, "m": 20},
+                   "the BBRF paper's model with real Gaussian noise of variance 0.3 var(x_i)"),
     "rfs-paper": ("rls", {"na": 2, "nb": 2},
                   "RFS paper eq. 51: theta = [-1.5, 0.7, 1, 0.5], sigma_y = 4, sigma_u = 1"),
     "coloured-paper": ("frisch-coloured", {"na": 1, "nb": 1, "l": 2},

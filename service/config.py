@@ -28,6 +28,16 @@ class Limits:
     max_publishers_per_session: int = 64
     max_publish_rate: float = 50.0  # estimate publications per second per session
     max_history: int = 10_000
+    max_config_int: int = 1_000_000        # any integer anywhere in a session config
+    max_window_cells: int = 10_000_000     # window length m times row width n
+    max_state_bytes: int = 64 * 1024 * 1024          # one session's estimator state
+    max_total_state_bytes: int = 2 * 1024 * 1024 * 1024  # all sessions together
+
+    def validate(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
+                raise ValueError(f"limits.{f.name} must be a positive number, got {value!r}")
 
 
 @dataclasses.dataclass
@@ -41,7 +51,7 @@ class DaemonConfig:
     publish_interval: float = 0.1   # seconds between estimate publications of a session
     history: int = 100              # estimates kept per session for `?history=N`
     snapshot: str = ""              # file; empty = no snapshots
-    snapshot_interval: float = 30.0
+    snapshot_interval: float = 30.0  # seconds between periodic snapshots; 0 = only on stop
     metrics: str = ""               # host:port of the Prometheus text endpoint; empty = off
     log_level: str = "info"
     zenoh: dict[str, Any] = dataclasses.field(default_factory=dict)  # passthrough JSON5 keys
@@ -66,6 +76,17 @@ class DaemonConfig:
                 raise ValueError(f"invalid daemon id {self.id!r}")
         if not self.owns:
             raise ValueError("owns must list at least one key expression")
+        for ke in self.owns:
+            if not ke or ke.startswith("/") or ke.endswith("/") or "@" in ke:
+                raise ValueError(f"invalid owns key expression {ke!r} (relative to the prefix, "
+                                 "e.g. 'plant-a/**')")
+        if self.snapshot_interval < 0:
+            raise ValueError("snapshot_interval must be >= 0")
+        if self.metrics:
+            host, sep, port = self.metrics.rpartition(":")
+            if not sep or not host or not port.isdigit():
+                raise ValueError(f"metrics must be HOST:PORT, got {self.metrics!r}")
+        self.limits.validate()
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> DaemonConfig:
@@ -101,6 +122,11 @@ class DaemonConfig:
         if self.connect:
             conf.insert_json5("connect/endpoints", json.dumps(self.connect))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        # zenoh drops (silently, keeping the link) any message larger than this, so a
+        # giant payload never reaches Python; slack so that max_payload_bytes+1 still
+        # arrives and gets a clear too_large error.
+        conf.insert_json5("transport/link/rx/max_message_size",
+                          json.dumps(int(self.limits.max_payload_bytes) + 65536))
         for key, value in self.zenoh.items():
             conf.insert_json5(key, json.dumps(value))
         return conf

@@ -12,8 +12,10 @@ from __future__ import annotations
 import threading
 import time
 import traceback
+from collections.abc import Iterator
 from typing import Any
 
+import numpy as np
 import zenoh
 
 import estimators
@@ -21,9 +23,12 @@ import wire
 
 from . import logs
 from .config import DaemonConfig
+from .ingest import IngestWorker
+from .metrics import Metrics
 from .session import Session
+from .snapshot import Snapshotter
 
-ORDER_KEYS = ("na", "nb", "n_zeta", "l", "n_inputs", "order")
+ORDER_KEYS = ("na", "nb", "n_zeta", "l", "n_inputs", "order", "q")
 WIDTH_KEYS = ("n",)
 WINDOW_KEYS = ("m",)
 
@@ -48,7 +53,7 @@ class Daemon:
         self._owns = [zenoh.KeyExpr(f"{self.prefix}/{o}") for o in config.owns]
         self.counters: dict[str, Any] = {
             "messages": 0, "samples": 0, "queries": 0, "publications": 0,
-            "errors": 0, "creates": 0, "deletes": 0,
+            "errors": 0, "creates": 0, "deletes": 0, "not_owned": 0,
         }
         self.error_codes: dict[str, int] = {}
         self.started = time.time()
@@ -56,17 +61,32 @@ class Daemon:
         self._threads: list[threading.Thread] = []
         self.zsession: zenoh.Session | None = None
         self._entities: list[Any] = []
+        self._samples_sub: Any = None
+        self.ingest = IngestWorker(self)
+        self.hooks_before_start: list = []  # callables(daemon) run before zenoh opens
         self.hooks_after_start: list = []   # callables(daemon) run at the end of start()
         self.hooks_before_stop: list = []   # callables(daemon) run first in stop()
+        self.hooks_after_stop: list = []    # callables(daemon) run once nothing can arrive
+        self.status_extras: list = []       # callables() -> dict merged into status()
+        self.state_bytes = 0                # estimator state of all sessions, at creation
+        self.publish_lag = 0.0              # last publish pass: max(publish time - update)
+        self.publish_cycle = 0.0            # last publish pass: seconds it took
+        self.metrics = Metrics(self).attach()
+        self.snapshots = (Snapshotter(self, config.snapshot, config.snapshot_interval).attach()
+                          if config.snapshot else None)
 
     # ================================================================ lifecycle
     def start(self) -> Daemon:
         logs.set_level(self.cfg.log_level)
+        for hook in self.hooks_before_start:
+            hook(self)
         z = zenoh.open(self.cfg.zenoh_config())
         self.zsession = z
         p = self.prefix
+        self.ingest.start()
+        self._samples_sub = z.declare_subscriber(wire.channel_key(p, "**", "samples"),
+                                                 self._on_samples)
         self._entities = [
-            z.declare_subscriber(wire.channel_key(p, "**", "samples"), self._on_samples),
             z.declare_queryable(wire.channel_key(p, "**", "estimate"), self._on_estimate),
             z.declare_queryable(wire.channel_key(p, "**", "create"), self._guard(self._on_create)),
             z.declare_queryable(wire.channel_key(p, "**", "delete"), self._guard(self._on_delete)),
@@ -92,6 +112,14 @@ class Daemon:
         if self._stop.is_set():
             return
         self._stop.set()
+        # no new samples, then apply what is queued, so a final snapshot holds every row
+        if self._samples_sub is not None:
+            try:
+                self._samples_sub.undeclare()
+            except Exception:
+                pass
+            self._samples_sub = None
+        self.ingest.stop()
         for hook in self.hooks_before_stop:
             try:
                 hook(self)
@@ -108,6 +136,11 @@ class Daemon:
         if self.zsession is not None:
             self.zsession.close()
             self.zsession = None
+        for hook in self.hooks_after_stop:
+            try:
+                hook(self)
+            except Exception as exc:
+                logs.log("stop_hook_failed", "error", message=str(exc))
         logs.log("daemon_stopped", id=self.cfg.id)
 
     def __enter__(self) -> Daemon:
@@ -142,14 +175,24 @@ class Daemon:
 
     def insert_session(self, name: str, est: estimators.Estimator) -> Session:
         lim = self.cfg.limits
+        size = state_nbytes(est.state())
+        if size > lim.max_state_bytes:
+            raise DaemonError("limit_exceeded", f"estimator state of {size} bytes exceeds "
+                                                f"max_state_bytes={lim.max_state_bytes}")
         with self._reg_lock:
             if name in self.sessions:
                 raise DaemonError("exists", f"session {name!r} exists")
             if len(self.sessions) >= lim.max_sessions:
                 raise DaemonError("limit_exceeded",
                                   f"daemon holds max_sessions={lim.max_sessions} sessions")
+            if self.state_bytes + size > lim.max_total_state_bytes:
+                raise DaemonError("limit_exceeded",
+                                  f"sessions hold {self.state_bytes} bytes of state; {size} more "
+                                  f"exceeds max_total_state_bytes={lim.max_total_state_bytes}")
             sess = Session(name, est, history=self.cfg.history,
                            max_publishers=lim.max_publishers_per_session)
+            sess.state_bytes = size
+            self.state_bytes += size
             self.sessions[name] = sess
             self._by_samples_key[wire.channel_key(self.prefix, name, "samples")] = sess
             self.counters["creates"] += 1
@@ -161,6 +204,7 @@ class Daemon:
             if sess is None:
                 raise DaemonError("unknown_session", f"no session {name!r}")
             self._by_samples_key.pop(wire.channel_key(self.prefix, name, "samples"), None)
+            self.state_bytes -= sess.state_bytes
             self.counters["deletes"] += 1
         return sess
 
@@ -175,6 +219,17 @@ class Daemon:
                 v = config.get(k)
                 if isinstance(v, (int, float)) and not isinstance(v, bool) and v > cap:
                     raise DaemonError("limit_exceeded", f"{k}={v} exceeds {what}={cap}")
+        # any other size-like number (a kind this check does not know): bounded too,
+        # so no config can make an estimator allocate without limit
+        for path, v in _numbers(config):
+            if abs(v) > lim.max_config_int:
+                raise DaemonError("limit_exceeded",
+                                  f"{path}={v} exceeds max_config_int={lim.max_config_int}")
+        m, n = config.get("m"), config.get("n")
+        if (isinstance(m, int) and isinstance(n, int) and not isinstance(m, bool)
+                and not isinstance(n, bool) and m * n > lim.max_window_cells):
+            raise DaemonError("limit_exceeded", f"window m*n={m * n} exceeds "
+                                                f"max_window_cells={lim.max_window_cells}")
 
     def matching(self, key_expr: str, channel: str) -> list[Session]:
         """Sessions whose ``<prefix>/<name>/@<channel>`` intersects ``key_expr``."""
@@ -190,48 +245,24 @@ class Daemon:
 
     # ================================================================ samples
     def _on_samples(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
-        sess = self._by_samples_key.get(key)
-        c = self.counters
-        c["messages"] += 1
-        try:
-            if sess is None:
-                found = wire.split_channel_key(self.prefix, key)
-                name = found[0] if found else key
-                if not self.owns(name):
-                    c["messages"] -= 1      # another daemon's session: not ours to count
-                    return
-                self._count_error("unknown_session")
-                logs.log("bad_samples", "warn", limit_key=(name, "unknown_session"),
-                         session=name, code="unknown_session", message="no such session")
-                return
-            payload = sample.payload.to_bytes()
-            lim = self.cfg.limits
-            if len(payload) > lim.max_payload_bytes:
-                raise wire.WireError("too_large", f"payload of {len(payload)} bytes exceeds "
-                                                  f"max_payload_bytes={lim.max_payload_bytes}")
-            rows, pub, seq = wire.decode_samples(payload, max_rows=lim.max_rows_per_message,
-                                                 max_cols=lim.max_width)
-            accepted, code = sess.ingest(rows, pub, seq)
-            if code is not None:
-                self._count_error(code)
-                logs.log("bad_samples", "warn", limit_key=(sess.name, code), session=sess.name,
-                         code=code, rows=rows.shape[0], pub=pub)
-            else:
-                c["samples"] += accepted
-        except wire.WireError as exc:
-            sess.count_error(exc.code)
-            self._count_error(exc.code)
-            logs.log("bad_samples", "warn", limit_key=(sess.name, exc.code), session=sess.name,
-                     code=exc.code, message=exc.message)
-        except Exception as exc:  # never let a callback die
-            self._count_error("internal")
-            logs.log("internal_error", "error", session=getattr(sess, "name", None),
-                     code="internal", message=repr(exc), trace=traceback.format_exc(limit=3))
+        """The zenoh callback: hand over and return (see :mod:`service.ingest`)."""
+        self.ingest.submit(str(sample.key_expr), sample.payload.to_bytes())
 
-    def _count_error(self, code: str) -> None:
-        self.counters["errors"] += 1
-        self.error_codes[code] = self.error_codes.get(code, 0) + 1
+    def unknown_samples(self, key: str) -> None:
+        """Samples for a name with no session: an error if we own the name, else not ours."""
+        found = wire.split_channel_key(self.prefix, key)
+        name = found[0] if found else key
+        self.counters["messages"] -= 1
+        if found is None or not self.owns(name):
+            return
+        self.counters["messages"] += 1
+        self._count_error("unknown_session")
+        logs.log("bad_samples", "warn", limit_key=(name, "unknown_session"),
+                 session=name, code="unknown_session", message="no such session")
+
+    def _count_error(self, code: str, count: int = 1) -> None:
+        self.counters["errors"] += count
+        self.error_codes[code] = self.error_codes.get(code, 0) + count
 
     # ================================================================ queries
     def _guard(self, handler):
@@ -261,7 +292,13 @@ class Daemon:
         query.reply_err(wire.encode_error(code, message))
 
     def _concrete_name(self, query: zenoh.Query, channel: str) -> str | None:
-        """Name addressed by a lifecycle query, or None when another daemon owns it."""
+        """Name addressed by a lifecycle query, or None when another daemon owns it.
+
+        A daemon that does not own the name answers ``not_owned`` (not counted as
+        its error): the client ignores it when an owner answers, and raises it when
+        nobody owns the name, so a create for an unowned name is an error, never a
+        silent drop.
+        """
         key = str(query.key_expr)
         found = wire.split_channel_key(self.prefix, key)
         if found is None or found[1] != channel:
@@ -272,6 +309,11 @@ class Daemon:
         except ValueError as exc:
             raise DaemonError("bad_name", str(exc)) from None
         if not self.owns(name):
+            self.counters["not_owned"] += 1
+            logs.log("not_owned", "debug", session=name, code="not_owned")
+            query.reply_err(wire.encode_error(
+                "not_owned", f"daemon {self.cfg.id} does not own {name!r} "
+                             f"(it owns {', '.join(self.cfg.owns)} under {self.prefix}/)"))
             return None
         return name
 
@@ -287,6 +329,8 @@ class Daemon:
         obj = wire.decode(raw)
         if not isinstance(obj, dict):
             raise DaemonError("bad_payload", "request payload must be a map")
+        if obj.get("v", wire.VERSION) != wire.VERSION:
+            raise DaemonError("bad_version", f"unsupported schema version {obj.get('v')!r}")
         return obj
 
     def _on_create(self, query: zenoh.Query) -> None:
@@ -390,7 +434,17 @@ class Daemon:
             "owns": list(self.cfg.owns), "uptime": now - self.started, "sessions": n_sessions,
             "counters": dict(self.counters), "error_codes": dict(self.error_codes),
             "limits": self.cfg.to_dict()["limits"], "time": now,
+            **self._status_extras(),
         }
+
+    def _status_extras(self) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for extra in self.status_extras:
+            try:
+                out.update(extra())
+            except Exception as exc:
+                logs.log("status_extra_failed", "error", message=repr(exc))
+        return out
 
     def _on_status(self, query: zenoh.Query) -> None:
         query.reply(wire.daemon_key(self.prefix, self.cfg.id, "status"),
@@ -403,6 +457,8 @@ class Daemon:
         while not self._stop.wait(interval):
             with self._reg_lock:
                 sessions = list(self.sessions.values())
+            t0 = time.time()
+            lag = 0.0
             for sess in sessions:
                 if sess.version == sess.published_version or self._stop.is_set():
                     continue
@@ -416,10 +472,43 @@ class Daemon:
                     z.put(wire.channel_key(self.prefix, sess.name, "estimate"),
                           wire.encode(body))
                     self.counters["publications"] += 1
+                    if sess.last_update > 0:
+                        lag = max(lag, body["time"] - sess.last_update)
                 except Exception as exc:
                     self._count_error("internal")
                     logs.log("publish_failed", "error", limit_key=(sess.name,),
                              session=sess.name, code="internal", message=repr(exc))
+            self.publish_lag = lag
+            self.publish_cycle = time.time() - t0
+
+
+def _numbers(obj: Any, path: str = "config", depth: int = 0) -> Iterator[tuple[str, int]]:
+    """Every Python int inside a config (nested maps and lists), with its path."""
+    if depth > 8:
+        raise DaemonError("invalid_config", f"{path}: nested deeper than 8 levels")
+    if isinstance(obj, bool):
+        return
+    if isinstance(obj, int):
+        yield path, obj
+    elif isinstance(obj, dict):
+        for k, v in obj.items():
+            yield from _numbers(v, f"{path}.{k}", depth + 1)
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            yield from _numbers(v, f"{path}[{i}]", depth + 1)
+
+
+def state_nbytes(obj: Any) -> int:
+    """Approximate memory of an estimator ``state()``: array bytes plus 8 per scalar."""
+    if isinstance(obj, np.ndarray):
+        return int(obj.nbytes)
+    if isinstance(obj, dict):
+        return sum(state_nbytes(v) for v in obj.values()) + 8 * len(obj)
+    if isinstance(obj, (list, tuple)):
+        return sum(state_nbytes(v) for v in obj) + 8
+    if isinstance(obj, (str, bytes)):
+        return len(obj)
+    return 8
 
 
 def _without_stream(est: dict[str, Any]) -> dict[str, Any]:

@@ -32,6 +32,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--publish-interval", type=float, metavar="SECONDS",
                    help="estimate publication period per session; 0 disables (0.1)")
     p.add_argument("--history", type=int, help="estimates kept per session (100)")
+    p.add_argument("--snapshot", metavar="FILE",
+                   help="snapshot file: restored on start, written periodically, on request "
+                        "and on SIGTERM/SIGINT (off)")
+    p.add_argument("--snapshot-interval", type=float, metavar="SECONDS",
+                   help="seconds between periodic snapshots; 0 = only on stop/request (30)")
+    p.add_argument("--metrics", metavar="HOST:PORT",
+                   help="serve Prometheus text metrics on http://HOST:PORT/metrics (off)")
+    p.add_argument("--limit", action="append", metavar="NAME=VALUE",
+                   help="override a limit, repeatable, e.g. --limit max_sessions=1000")
     p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 config file to start from")
     p.add_argument("--zenoh", action="append", metavar="KEY=JSON",
                    help="passthrough zenoh config key, e.g. transport/auth/usrpwd/user='\"a\"'")
@@ -61,6 +70,22 @@ def config_from_args(args: argparse.Namespace) -> DaemonConfig:
         cfg.publish_interval = args.publish_interval
     if args.history is not None:
         cfg.history = args.history
+    if args.snapshot is not None:
+        cfg.snapshot = args.snapshot
+    if args.snapshot_interval is not None:
+        cfg.snapshot_interval = args.snapshot_interval
+    if args.metrics is not None:
+        cfg.metrics = args.metrics
+    for item in args.limit or []:
+        key, sep, value = item.partition("=")
+        current = getattr(cfg.limits, key, None) if not key.startswith("_") else None
+        if not sep or not isinstance(current, (int, float)):
+            raise ValueError(f"--limit expects NAME=VALUE with a known limit name, got {item!r}")
+        try:
+            setattr(cfg.limits, key, int(float(value)) if isinstance(current, int)
+                    else float(value))
+        except ValueError:
+            raise ValueError(f"--limit {key}: not a number: {value!r}") from None
     if args.zenoh_config:
         cfg.zenoh_config_file = args.zenoh_config
     for item in args.zenoh or []:

@@ -20,7 +20,7 @@ class Session:
     __slots__ = (
         "name", "kind", "estimator", "lock", "created", "version", "published_version",
         "last_publish", "_cache", "_cache_version", "history", "stream", "publishers",
-        "errors", "last_update", "max_publishers",
+        "errors", "last_update", "max_publishers", "state_bytes",
     )
 
     def __init__(self, name: str, estimator: estimators.Estimator, *, history: int = 100,
@@ -46,60 +46,76 @@ class Session:
         self.errors: dict[str, int] = {}
         self.last_update = 0.0
         self.max_publishers = max_publishers
+        self.state_bytes = 0           # estimator state size at creation (limits)
 
     # ------------------------------------------------------------------ ingest
-    def ingest(self, rows: np.ndarray, pub: str | None, seq: int | None) -> tuple[int, str | None]:
-        """Apply one batch. Returns ``(accepted rows, error code or None)``.
+    def position(self, pub: str | None, seq: int | None, n: int) -> int | None:
+        """Sequence bookkeeping for one message of ``n`` rows (call with the lock held).
 
-        Sequence numbers count rows per publisher: a message starting past the
-        expected row counts the gap as ``missing``; rows already seen count as
-        ``duplicates`` and are not applied again (replays, reconnects). A batch
-        the estimator rejects advances the publisher's position (the rows did
-        arrive) but leaves the estimator as it was.
+        Sequence numbers count rows per publisher. A message that starts past the
+        expected row counts the gap as ``missing``. Rows already seen count as
+        ``duplicates`` and are not applied again (replays, reconnects). Returns
+        how many leading rows to skip, or None when the whole message is a
+        replay. A message that is later rejected still advances the position:
+        its rows did arrive.
+        """
+        if pub is None or seq is None:
+            return 0
+        st = self.stream
+        pubs = self.publishers
+        expected = pubs.get(pub)
+        if expected is None:
+            if len(pubs) >= self.max_publishers:
+                pubs.popitem(last=False)
+            if seq > 0:                 # rows before a publisher's first message were never seen
+                st["missing"] += seq
+            expected = seq
+        if seq + n <= expected and n > 0:
+            st["duplicates"] += n
+            return None
+        skip = 0
+        if seq < expected:
+            skip = expected - seq
+            st["duplicates"] += skip
+        elif seq > expected:
+            st["missing"] += seq - expected
+        pubs[pub] = seq + n
+        pubs.move_to_end(pub)
+        return skip
+
+    def ingest(self, rows: np.ndarray, pub: str | None, seq: int | None) -> tuple[int, str | None]:
+        """Apply one batch now. Returns ``(accepted rows, error code or None)``.
+
+        The daemon's hot path goes through :mod:`service.ingest`, which groups
+        messages; this is the one-message form of the same rules.
         """
         n = rows.shape[0]
         with self.lock:
-            st = self.stream
-            st["messages"] += 1
-            if pub is not None and seq is not None:
-                expected = self.publishers.get(pub)
-                if expected is None:
-                    if len(self.publishers) >= self.max_publishers:
-                        self.publishers.popitem(last=False)
-                    # first message of a publisher: rows before it were never seen
-                    if seq > 0:
-                        st["missing"] += seq
-                    expected = seq
-                if seq + n <= expected:            # entirely a replay
-                    st["duplicates"] += n
-                    return 0, None
-                if seq < expected:                  # partial overlap
-                    skip = expected - seq
-                    st["duplicates"] += skip
-                    rows = rows[skip:]
-                elif seq > expected:
-                    st["missing"] += seq - expected
-                self.publishers[pub] = seq + n
-                self.publishers.move_to_end(pub)
+            self.stream["messages"] += 1
+            skip = self.position(pub, seq, n)
+            if skip is None:
+                return 0, None
+            rows = rows[skip:]
             try:
                 self.estimator.update(rows)
             except estimators.EstimatorError as exc:
-                st["rejected"] += rows.shape[0]
-                self._error(exc.code)
+                self.stream["rejected"] += rows.shape[0]
+                self.record_error(exc.code)
                 return 0, exc.code
-            st["samples"] += rows.shape[0]
+            self.stream["samples"] += rows.shape[0]
             self.version += 1
             self.last_update = time.time()
             return rows.shape[0], None
 
-    def _error(self, code: str) -> None:
+    def record_error(self, code: str) -> None:
+        """Count a bad message (call with the lock held)."""
         self.stream["errors"] += 1
         self.errors[code] = self.errors.get(code, 0) + 1
 
     def count_error(self, code: str) -> None:
         with self.lock:
             self.stream["messages"] += 1
-            self._error(code)
+            self.record_error(code)
 
     # ------------------------------------------------------------------- reads
     def stream_info(self) -> dict[str, Any]:

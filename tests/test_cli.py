@@ -10,6 +10,7 @@ import time
 import numpy as np
 
 import estimators
+from tests.compare import assert_close
 from tests.e2e_support import ROOT, DaemonProcess, connect_client
 
 
@@ -28,7 +29,8 @@ def test_create_feed_get_list_delete(daemon, tmp_path):
     assert json.loads(out.stdout)["noise_cov"] is not None
     rows = estimators.get("bbrf").simulate({"n": 3, "m": 20}, 1000, np.random.default_rng(5))
     csv = tmp_path / "rows.csv"
-    csv.write_text("x1,x2,x3\n" + "\n".join(",".join(repr(v) for v in r) for r in rows) + "\n")
+    lines = [",".join(repr(v) for v in r) for r in rows.tolist()]
+    csv.write_text("x1,x2,x3\n" + "\n".join(lines) + "\n")
     out = frisch(proc, "feed", "lab/rig-1", "--csv", str(csv), "--batch", "64")
     assert "fed 1000 rows x 3 columns" in out.stdout
     # `feed` returned only once the daemon had every row
@@ -41,7 +43,7 @@ def test_create_feed_get_list_delete(daemon, tmp_path):
     ref = estimators.create("bbrf", n=3, m=20, noise_cov=[0.3, 0.3, 0.3])
     ref.update(rows)
     est = got[0]["estimate"]
-    assert est["center"] == ref.estimate()["center"]
+    assert_close(est["center"], ref.estimate()["center"])
     assert est["samples"] == 1000
 
     table = frisch(proc, "get", "lab/**").stdout
@@ -82,24 +84,25 @@ def test_watch_once_and_status(daemon):
 
 
 def test_make_run_demo_shows_live_estimates(tmp_path):
-    """What `make run` starts: frischd --demo shows estimates within seconds."""
-    d = DaemonProcess("--demo", log_path=tmp_path / "log")
+    """What `make run` starts: frischd --demo prints live estimates within seconds."""
+    log = tmp_path / "log"
+    d = DaemonProcess("--demo", log_path=log)
     c = connect_client(d.endpoint)
     try:
         d.wait_ready(c)
         deadline = time.monotonic() + 30
-        got = {}
+        printed = ""
         while time.monotonic() < deadline:
-            got = c.get("demo/**")
-            if got and all(b["estimate"]["samples"] > 0 for b in got.values()) and \
-                    "demo/static/bbrf" in got:
+            printed = log.read_text()
+            if any("demo/static/bbrf" in ln and "samples=" in ln for ln in printed.splitlines()):
                 break
             time.sleep(0.2)
-        assert "demo/static/bbrf" in got
-        assert got["demo/static/bbrf"]["estimate"]["samples"] > 0
+        got = c.get("demo/**")
     finally:
         c.close()
         assert d.stop() == 0
-    printed = (tmp_path / "log").read_text()
     assert "frischd demo: feeding" in printed
-    assert "demo/static/bbrf" in printed and "samples=" in printed    # the live table on stdout
+    table = [ln for ln in printed.splitlines() if "demo/static/bbrf" in ln and "samples=" in ln]
+    assert table, printed[-2000:]
+    assert got["demo/static/bbrf"]["estimate"]["samples"] > 0
+    assert {"demo/static/bbrf", "demo/static/frisch"} <= set(got)

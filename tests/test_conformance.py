@@ -17,6 +17,8 @@ import pytest
 
 import estimators
 import wire
+from tests.compare import assert_close as _assert_close
+from tests.compare import same_state as _same_state
 
 KINDS = sorted(estimators.kinds())
 RECURSIVE = [k for k, v in estimators.kinds().items() if v["row_recursive"]]
@@ -32,41 +34,6 @@ def _walk_numbers(obj, path=""):
             yield from _walk_numbers(v, f"{path}[{i}]")
     elif isinstance(obj, float):
         yield path, obj
-
-
-def _assert_close(a, b, path="", rtol=1e-10, atol=1e-12):
-    if isinstance(a, dict):
-        assert isinstance(b, dict) and set(a) == set(b), f"{path}: keys differ"
-        for k in a:
-            _assert_close(a[k], b[k], f"{path}.{k}", rtol, atol)
-    elif isinstance(a, list):
-        assert isinstance(b, list) and len(a) == len(b), f"{path}: lengths differ"
-        for i, (x, y) in enumerate(zip(a, b, strict=True)):
-            _assert_close(x, y, f"{path}[{i}]", rtol, atol)
-    elif isinstance(a, float) or isinstance(b, float):
-        assert b is not None and a is not None, f"{path}: {a!r} vs {b!r}"
-        assert math.isclose(a, b, rel_tol=rtol, abs_tol=atol), f"{path}: {a!r} != {b!r}"
-    else:
-        assert a == b, f"{path}: {a!r} != {b!r}"
-
-
-def _same_state(a, b):
-    """Exact equality of two state() trees (arrays compared bit for bit)."""
-    if isinstance(a, dict):
-        assert isinstance(b, dict) and set(a) == set(b)
-        for k in a:
-            _same_state(a[k], b[k])
-    elif isinstance(a, (list, tuple)):
-        assert len(a) == len(b)
-        for x, y in zip(a, b, strict=True):
-            _same_state(x, y)
-    elif isinstance(a, np.ndarray):
-        assert isinstance(b, np.ndarray) and a.dtype == b.dtype and a.shape == b.shape
-        assert a.tobytes() == b.tobytes()
-    elif isinstance(a, float) and math.isnan(a):
-        assert isinstance(b, float) and math.isnan(b)
-    else:
-        assert a == b, f"{a!r} != {b!r}"
 
 
 def _fed(kind, n_rows=N_ROWS, seed=1):

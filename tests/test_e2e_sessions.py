@@ -19,17 +19,22 @@ import pytest
 import estimators
 import wire
 from clients.client import FrischError
+from tests.compare import assert_close
 from tests.e2e_support import DaemonProcess, connect_client
 
+PAPER_NOISE = [0.3, 0.3, 0.3 * (1.5**2 + 1.2**2)]     # delta * var(x_i), BBRF paper §IV
 SESSIONS = {
-    "plant-a/line-1": ("bbrf", {"n": 3, "m": 20, "noise_cov": [0.3, 0.3, 0.3]}),
+    "plant-a/line-1": ("bbrf", {"n": 3, "m": 20, "noise_cov": PAPER_NOISE}),
     "plant-a/line-2": ("frisch", {"n": 3}),
     "plant-b/line-1": ("bbrf", {"n": 3, "m": 20}),
 }
 
 
-def _rows(n: int, seed: int) -> np.ndarray:
-    return estimators.get("bbrf").simulate({"n": 3, "m": 20}, n, np.random.default_rng(seed))
+def _rows(n: int, seed: int, noisy: bool = False) -> np.ndarray:
+    """Rows of the BBRF paper's model: exact (the paper adds the noise analytically to
+    every window covariance) or with real Gaussian noise of variance 0.3 var(x_i)."""
+    cfg = {"n": 3, "m": 20} if noisy else {"n": 3, "m": 20, "noise_cov": PAPER_NOISE}
+    return estimators.get("bbrf").simulate(cfg, n, np.random.default_rng(seed))
 
 
 def _without_stream(est: dict) -> dict:
@@ -58,20 +63,20 @@ def test_wildcard_get_returns_exactly_the_subtree(three):
 
 def test_estimates_equal_an_in_process_reference(three):
     _, c = three
-    rows = _rows(2000, 1)
+    data = {name: _rows(2000, 1, noisy=name.startswith("plant-b")) for name in SESSIONS}
     for name in SESSIONS:
-        assert c.feed(name, rows, batch=137) == 2000
+        assert c.feed(name, data[name], batch=137) == 2000
     got = c.get("**")
     for name, (kind, cfg) in SESSIONS.items():
         ref = estimators.create(kind, **cfg)
-        ref.update(rows)
+        ref.update(data[name])
         est = got[name]["estimate"]
-        assert _without_stream(est) == ref.estimate(), name
+        assert_close(_without_stream(est), ref.estimate(), name)
         assert est["stream"]["samples"] == 2000
         assert est["stream"]["missing"] == 0 and est["stream"]["duplicates"] == 0
     # bbrf with the paper's analytic noise: the box contains the truth
     e = got["plant-a/line-1"]["estimate"]
-    assert e["windows"] == 100 and not e["empty"]
+    assert e["windows"] == 100 and e["windows_rejected"] == 0 and not e["empty"]
     assert all(lo <= t <= hi for lo, t, hi in zip(e["lower"], (1.5, 1.2), e["upper"], strict=True))
 
 
@@ -118,7 +123,8 @@ def test_second_client_queries_while_first_feeds(three):
     def feeder():
         try:
             for i in range(40):
-                c.feed("plant-b/line-1", _rows(100, 100 + i), batch=100, wait=False)
+                c.feed("plant-b/line-1", _rows(100, 100 + i, noisy=True), batch=100,
+                       wait=False)
                 time.sleep(0.005)
             c.wait_for("plant-b/line-1", 4000)
         except Exception as exc:   # surfaced by the assertion below
@@ -238,7 +244,7 @@ def test_duplicates_and_gaps_are_counted(three):
     _, c = three
     name = "plant-b/line-1"
     key = wire.channel_key("frisch", name, "samples")
-    rows = _rows(60, 7)
+    rows = _rows(60, 7, noisy=True)
     for seq in (0, 20, 20, 50):               # 20..39 twice; 40..49 missing
         c.z.put(key, wire.encode_samples(rows[seq:seq + 10 if seq == 50 else seq + 20],
                                          pub="p1", seq=seq))
@@ -251,7 +257,7 @@ def test_duplicates_and_gaps_are_counted(three):
     assert st["duplicates"] == 20 and st["missing"] == 10 and st["samples"] == 50
     ref = estimators.create("bbrf", n=3, m=20)
     ref.update(np.vstack([rows[0:40], rows[50:60]]))
-    assert _without_stream(c.estimate(name)) == ref.estimate()
+    assert_close(_without_stream(c.estimate(name)), ref.estimate())
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
