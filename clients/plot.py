@@ -186,3 +186,7 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
                         "noise variances)")
     s.add_argument("--title", help="figure title")
     s.set_defaults(func=cmd_plot)
+
+    from .watch_view import extend_watch_parser
+
+    extend_watch_parser(subparsers)       # the live view's flags: --spark, --chart, ...

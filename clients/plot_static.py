@@ -130,7 +130,7 @@ def draw_simplex(fig: Any, series: Sequence[Series], *, truth: Any = None,
                                    label=f"{tag}bounding box", edge="#3182bd", ls="--"))
         c = as_array(est.get("center"))
         if c is not None and c.shape == (d,):
-            ax.plot(c[i], c[j], "x", color="black", ms=7, mew=1.5,
+            ax.plot(c[i], c[j], "X", color="white", mec="black", ms=8, mew=1.0, zorder=4,
                     label=f"{tag}centre" if not multi or si == 0 else None)
     t = truth_for(truth, "center", d)
     if t is not None:
