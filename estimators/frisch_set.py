@@ -248,20 +248,43 @@ class FrischSet:
 
 
 def frisch_set(cov: np.ndarray, normalize: int) -> FrischSet:
-    """Frisch solution set of one (n, n) covariance matrix."""
-    s = solution_sets(np.asarray(cov, dtype=np.float64)[None], normalize)
-    return FrischSet(
-        ok=bool(s.ok[0]),
-        bounded=bool(s.bounded[0]),
-        vertices=s.vertices[0],
-        lower=s.lower[0],
-        upper=s.upper[0],
-        max_noise=s.max_noise[0],
-        simplex_volume=float(s.simplex_volume[0]),
-        box_volume=float(s.box_volume[0]),
-        maxcor_one=bool(s.maxcor_one[0]),
-        maxcor_margin=float(s.maxcor_margin[0]),
-    )
+    """Frisch solution set of one (n, n) covariance matrix (same algebra, 2-D calls)."""
+    cov = np.asarray(cov, dtype=np.float64)
+    n = cov.shape[0]
+    if cov.shape != (n, n) or not 0 <= normalize < n:
+        raise ValueError(f"need an (n, n) matrix and 0 <= normalize < n, got {cov.shape}")
+    free = free_indices(n, normalize)
+    nothing = FrischSet(ok=False, bounded=False, vertices=np.zeros((n, n - 1)),
+                        lower=np.zeros(n - 1), upper=np.zeros(n - 1), max_noise=np.zeros(n),
+                        simplex_volume=0.0, box_volume=0.0, maxcor_one=False,
+                        maxcor_margin=-1.0)
+    if not np.isfinite(cov).all():
+        return nothing
+    try:
+        chol = np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        return nothing
+    p = np.linalg.inv(cov)
+    p = 0.5 * (p + p.T)
+    diag_p = np.diagonal(p)
+    if not (np.isfinite(p).all() and (diag_p > 0).all()):
+        return nothing
+    pivot = p[:, normalize]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        vertices = p[:, free] / pivot[:, None]
+        log_vol = (-math.lgamma(n) - 2.0 * float(np.log(np.diagonal(chol)).sum())
+                   - float(np.log(np.abs(pivot)).sum()))
+        vol = math.exp(log_vol) if log_vol < 700.0 else math.inf
+    maxcor, margin = kalman_test(p)
+    bounded = bool(np.isfinite(vertices).all()) and math.isfinite(vol)
+    if not bounded:
+        vertices = np.zeros((n, n - 1))
+        vol = 0.0
+    lower, upper = vertices.min(axis=0), vertices.max(axis=0)
+    return FrischSet(ok=True, bounded=bounded, vertices=vertices, lower=lower, upper=upper,
+                     max_noise=1.0 / diag_p, simplex_volume=vol,
+                     box_volume=float(box_volume(lower, upper)), maxcor_one=bool(maxcor),
+                     maxcor_margin=float(margin))
 
 
 # ------------------------------------------------------------------ reference
