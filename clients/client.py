@@ -88,7 +88,11 @@ class Client:
 
     def request(self, key: str, body: dict[str, Any] | None = None, *,
                 timeout: float | None = None, parameters: str = "") -> list[dict[str, Any]]:
-        """All OK replies to a query; the first error reply raises :class:`FrischError`."""
+        """All OK replies to a query; with none, an error reply raises :class:`FrischError`.
+
+        ``not_owned`` (a shard that does not own the name) is raised only when no
+        other error came back, so the owner's ``exists`` wins over a bystander.
+        """
         payload = wire.encode(body) if body is not None else None
         selector = f"{key}?{parameters}" if parameters else key
         replies = self.z.get(selector, payload=payload, timeout=timeout or self.timeout,
@@ -98,7 +102,7 @@ class Client:
         for reply in replies:
             if reply.ok is not None:
                 ok.append(wire.decode(reply.ok.payload.to_bytes()))
-            elif err is None:
+            elif err is None or err.code == "not_owned":
                 err = FrischError(*wire.decode_error(reply.err.payload.to_bytes()))
         if err is not None and not ok:
             raise err
@@ -127,13 +131,13 @@ class Client:
 
     def config(self, keyexpr: str = "**") -> dict[str, dict[str, Any]]:
         """``{name: {kind, config, daemon, ...}}`` for every session matching ``keyexpr``."""
-        return {r["name"]: r for r in self.request(self._key(keyexpr, "config"))}
+        return _one_per_name(self.request(self._key(keyexpr, "config")))
 
     def list(self, keyexpr: str = "**") -> dict[str, dict[str, Any]]:
         return self.config(keyexpr)
 
     def stats(self, keyexpr: str) -> dict[str, dict[str, Any]]:
-        return {r["name"]: r for r in self.request(self._key(keyexpr, "stats"))}
+        return _one_per_name(self.request(self._key(keyexpr, "stats")))
 
     def status(self) -> list[dict[str, Any]]:
         return self.request(wire.daemon_key(self.prefix, "*", "status"))
@@ -192,8 +196,7 @@ class Client:
     def get(self, keyexpr: str, *, history: int = 0) -> dict[str, dict[str, Any]]:
         """``{name: {name, kind, estimate, [history]}}`` for every matching session."""
         params = f"history={history}" if history else ""
-        return {r["name"]: r for r in self.request(self._key(keyexpr, "estimate"),
-                                                     parameters=params)}
+        return _one_per_name(self.request(self._key(keyexpr, "estimate"), parameters=params))
 
     def estimate(self, name: str) -> dict[str, Any]:
         """The estimate dict of one session."""
@@ -243,3 +246,24 @@ class Client:
                 yield wire.decode(raw)
         finally:
             sub.undeclare()
+
+
+def _progress(reply: dict[str, Any]) -> int:
+    """Samples a reply has seen (stats: ``samples``; estimate: ``estimate.samples``)."""
+    est = reply.get("estimate")
+    value = est.get("samples") if isinstance(est, dict) else reply.get("samples")
+    return value if isinstance(value, int) else -1
+
+
+def _one_per_name(replies: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """One answer per session: active-active replicas both reply; keep the reply
+    that has seen the most samples (the first one on a tie)."""
+    out: dict[str, dict[str, Any]] = {}
+    for r in replies:
+        name = r.get("name")
+        if not isinstance(name, str):
+            continue
+        best = out.get(name)
+        if best is None or _progress(r) > _progress(best):
+            out[name] = r
+    return out
