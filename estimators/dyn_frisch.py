@@ -1,0 +1,356 @@
+"""Offline dynamic Frisch scheme (white noise, SISO and MISO) and its selection criteria.
+
+RFS paper (Linden, Vinsonneau and Burnham), section 3, eq. 9-23 and 50;
+Guidorzi, Diversi and Soverini, Part II ("The Frisch scheme in the dynamic
+case"), Theorem 1, eq. 13-19 (shifted relation), 20-29 (covariance matching),
+30-37 (Yule-Walker) and "Multivariable Frisch identification" (MISO).
+
+Notation (RFS paper eq. 4-6, 18): ``phibar = [-y_t, -y_{t-1} .. -y_{t-na},
+u_{t-1} .. u_{t-nb}]`` (one ``u`` block per input in the MISO case),
+``thetabar = [1, a_1 .. a_na, b_1 .. b_nb]`` so that ``(Sigma_phibar - Dbar)
+thetabar = 0`` on the Frisch solutions, with ``Dbar = diag(sigma_y I_{na+1},
+sigma_u1 I_nb, ..., sigma_um I_nb)`` (eq. 13, 15).
+
+For given input noise variances ``sigma_u`` (eq. 16-17)::
+
+    A(sigma_u)  = Sigma_y - Sigma_yu (Sigma_u - D_u)^-1 Sigma_uy        (17)
+    sigma_y     = lambda_min(A(sigma_u))                                (16a)
+    theta       = -(Sigma_phi - D)^-1 xi                                (16b)
+
+and the admissible ``sigma_u`` are the points with ``Sigma_u|y - D_u >= 0``
+where ``Sigma_u|y = Sigma_u - Sigma_uy Sigma_y^-1 Sigma_yu``; for one input
+this is ``0 <= sigma_u <= sigma_u_max = lambda_min(Sigma_u|y)`` (eq. 50a), and
+``sigma_y_max = lambda_min(A(0))`` (eq. 50b). Every admissible ``sigma_u`` gives
+one point of the curve ``S(Sigma)`` of Part II Theorem 1; the criterion picks one.
+
+Parametrisation used for the search: ``sigma_u = rho * t_max(d) * d`` with a
+direction ``d`` in the positive orthant (hyperspherical angles, none for one
+input), ``t_max(d)`` the distance to the boundary along ``d`` and ``rho`` in
+``[0, 1]``; every point of the box ``(angles, rho)`` is admissible. One input:
+a 25-point grid on ``rho`` then bounded Brent; several inputs: a grid then
+bounded Nelder-Mead.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize, minimize_scalar
+
+from .dyn_moments import Layout
+
+CRITERIA = ("yule-walker", "covariance-matching", "shifted-relation")
+SINGULAR_RTOL = 1e-11
+GRID = 25
+
+
+def window_lags(na: int, nb: int, n_zeta: int, criterion: str, cm_lags: int) -> int:
+    """Largest lag ``L`` the window vector must hold for ``criterion``."""
+    need = na + 1  # Sigma_phibar itself needs max(na, nb) = na (A3: nb <= na)
+    if criterion == "yule-walker":
+        need = max(need, nb + n_zeta)
+    elif criterion == "covariance-matching":
+        need = max(need, na + cm_lags)
+    else:
+        need = max(need, na + 1)
+    return need
+
+
+@dataclasses.dataclass
+class Blocks:
+    """The covariance sub-blocks one criterion needs (all from one ``Sigma_w``)."""
+
+    sbar: np.ndarray                    # Sigma_phibar, eq. 12/14
+    szp: np.ndarray | None = None       # Sigma_zeta_phibar, eq. 20 (Yule-Walker)
+    lagged: np.ndarray | None = None    # E[phibar_t phibar_{t-j}^T], j=0..K (cov. matching)
+    sbar1: np.ndarray | None = None     # one-lag-larger Sigma (shifted relation)
+
+
+def extract_blocks(sw: np.ndarray, layout: Layout, criterion: str, n_zeta: int,
+                   cm_lags: int) -> Blocks:
+    idx, sign = layout.phibar()
+    ss = np.outer(sign, sign)
+    sbar = ss * sw[np.ix_(idx, idx)]
+    out = Blocks(sbar=0.5 * (sbar + sbar.T))
+    if criterion == "yule-walker":
+        z = layout.zeta(n_zeta)
+        out.szp = sw[np.ix_(z, idx)] * sign[None, :]
+    elif criterion == "covariance-matching":
+        lagged = np.empty((cm_lags + 1, idx.size, idx.size))
+        for j in range(cm_lags + 1):
+            jdx, _ = layout.phibar(shift=j)
+            lagged[j] = ss * sw[np.ix_(idx, jdx)]
+        out.lagged = lagged
+    else:
+        idx1, sign1 = layout.phibar(extra=1)
+        s1 = np.outer(sign1, sign1) * sw[np.ix_(idx1, idx1)]
+        out.sbar1 = 0.5 * (s1 + s1.T)
+    return out
+
+
+class Singular(Exception):
+    """The data covariance is singular (e.g. constant input): nothing is identifiable."""
+
+
+def _sym(a: np.ndarray) -> np.ndarray:
+    return 0.5 * (a + np.swapaxes(a, -1, -2))
+
+
+def _lmin(a: np.ndarray) -> float:
+    return float(np.linalg.eigvalsh(_sym(a))[0])
+
+
+class FrischProblem:
+    """Frisch solutions of one ``Sigma_phibar`` (RFS paper eq. 16-17, 50)."""
+
+    def __init__(self, blocks: Blocks, na: int, nb: int, m: int) -> None:
+        self.blocks = blocks
+        self.na, self.nb, self.m = na, nb, m
+        self.ny = na + 1
+        self.p = m * nb
+        s = blocks.sbar
+        ev = np.linalg.eigvalsh(s)
+        if not np.all(np.isfinite(ev)) or ev[-1] <= 0 or ev[0] <= SINGULAR_RTOL * ev[-1]:
+            raise Singular("Sigma_phibar is singular: input not persistently exciting (A4)")
+        ny = self.ny
+        self.sy = s[:ny, :ny]
+        self.syu = s[:ny, ny:]
+        self.su = s[ny:, ny:]
+        self.sphi = s[1:, 1:]
+        self.xi = s[1:, 0]
+        cuy = _sym(self.su - self.syu.T @ np.linalg.solve(self.sy, self.syu))   # Sigma_u|y
+        self.cuy_inv = _sym(np.linalg.inv(cuy))
+        if m == 1:
+            self._lu, self._qu = np.linalg.eigh(self.su)
+            self._fu = self.syu @ self._qu
+        self.sigma_y_max = max(_lmin(self.sy - self.syu @ np.linalg.solve(self.su, self.syu.T)),
+                               0.0)                                          # eq. 50b
+        if m == 1:
+            self.sigma_u_max = np.array([max(_lmin(cuy), 0.0)])              # eq. 50a
+        else:
+            # axis intercepts: largest sigma_ui with the other inputs noise-free
+            self.sigma_u_max = np.array([
+                1.0 / np.linalg.eigvalsh(self.cuy_inv[i * nb:(i + 1) * nb,
+                                                      i * nb:(i + 1) * nb])[-1]
+                for i in range(m)])
+
+    # ------------------------------------------------------------- geometry
+    def directions(self, angles: np.ndarray) -> np.ndarray:
+        """Unit directions in the positive orthant from ``(G, m-1)`` angles."""
+        g = angles.shape[0]
+        d = np.ones((g, self.m))
+        for j in range(self.m - 1):
+            d[:, j] *= np.cos(angles[:, j])
+            d[:, j + 1:] *= np.sin(angles[:, j])[:, None]
+        return d
+
+    def t_max(self, d: np.ndarray) -> np.ndarray:
+        """Distance to the admissible boundary ``Sigma_u|y - D_u >= 0`` along ``d``."""
+        if self.m == 1:
+            return np.full(d.shape[0], self.sigma_u_max[0]) / d[:, 0]
+        h = np.sqrt(np.repeat(d, self.nb, axis=1))                          # (G, p)
+        c = h[:, :, None] * self.cuy_inv[None] * h[:, None, :]
+        return 1.0 / np.linalg.eigvalsh(c)[:, -1]
+
+    def sigma_u_of(self, params: np.ndarray) -> np.ndarray:
+        """``(G, m)`` input noise variances from ``(G, m)`` params ``[angles.., rho]``."""
+        if self.m == 1:
+            return params[:, -1:] * self.sigma_u_max[None, :]
+        d = self.directions(params[:, :-1])
+        return (params[:, -1] * self.t_max(d))[:, None] * d
+
+    # -------------------------------------------------------- Frisch points
+    def points(self, sigma_u: np.ndarray, eq16b: bool = False) -> dict[str, np.ndarray]:
+        """Frisch solution for each row of ``sigma_u`` (G, m): eq. 17, 16a and 16b.
+
+        ``theta`` is read off the eigenvector ``abar`` of ``lambda_min(A)``:
+        ``b = -(Sigma_u - D_u)^-1 Sigma_uy abar``, i.e. the kernel of
+        ``Sigma_phibar - Dbar``, which is what eq. 16b computes; ``eq16b=True``
+        evaluates eq. 16b literally (used for the reported solution).
+        """
+        g = sigma_u.shape[0]
+        ny, p = self.ny, self.p
+        if self.m == 1:
+            # Sigma_u = Q diag(l) Q^T, so (Sigma_u - s I)^-1 = Q diag(1/(l - s)) Q^T: no solve
+            gap = np.maximum(self._lu[None, :] - sigma_u[:, :1], 1e-300 + 1e-15 * self._lu[-1])
+            inv = 1.0 / gap                                                 # (G, p)
+            a_mat = self.sy[None] - np.einsum("ip,gp,jp->gij", self._fu, inv, self._fu)
+        else:
+            du = np.repeat(sigma_u, self.nb, axis=1)
+            mm = self.su[None] - du[:, :, None] * np.eye(p)[None]
+            z = np.linalg.solve(mm, np.broadcast_to(self.syu.T, (g, p, ny)))
+            a_mat = self.sy[None] - self.syu[None] @ z                      # eq. 17
+        evals, evecs = np.linalg.eigh(_sym(a_mat))
+        sy = np.maximum(evals[:, 0], 0.0)                                   # eq. 16a
+        x = evecs[:, :, 0]
+        x0 = x[:, :1]
+        abar = x / np.where(x0 == 0.0, 1.0, x0)
+        if eq16b:
+            du = np.repeat(sigma_u, self.nb, axis=1)
+            dd = np.concatenate([np.repeat(sy[:, None], self.na, axis=1), du], axis=1)
+            lhs = self.sphi[None] - dd[:, :, None] * np.eye(ny - 1 + p)[None]
+            rhs = np.broadcast_to(self.xi, (g, self.xi.size))[..., None]
+            theta = -np.linalg.solve(lhs, rhs)[..., 0]                      # eq. 16b
+        else:
+            if self.m == 1:
+                b = -np.einsum("pq,gq->gp", self._qu, inv * (abar @ self._fu))
+            else:
+                b = -np.einsum("gpi,gi->gp", z, abar)
+            theta = np.concatenate([abar[:, 1:], b], axis=1)
+        tbar = np.concatenate([np.ones((g, 1)), theta], axis=1)
+        return {"sigma_u": sigma_u, "sigma_y": sy, "theta": theta, "thetabar": tbar}
+
+    # -------------------------------------------------------------- criteria
+    def cost(self, criterion: str, pts: dict[str, np.ndarray]) -> np.ndarray:
+        tb = pts["thetabar"]
+        if criterion == "yule-walker":
+            e = tb @ self.blocks.szp.T                                      # Sigma^h thetabar
+            return np.einsum("gi,gi->g", e, e)                              # eq. 19 / 37
+        if criterion == "covariance-matching":
+            return self._cm_cost(pts)
+        return self._sr_cost(pts)
+
+    def _cm_cost(self, pts: dict[str, np.ndarray]) -> np.ndarray:
+        """Part II eq. 22-29 with the residual of eq. 27: ``gamma_t = phibar_t^T thetabar``."""
+        tb = pts["thetabar"]
+        lagged = self.blocks.lagged
+        k = lagged.shape[0]
+        na, nb = self.na, self.nb
+        abar = tb[:, :na + 1]
+        sample = np.einsum("gi,kij,gj->gk", tb, lagged, tb)                 # eq. 27
+        model = np.zeros_like(sample)
+        for j in range(k):                                                  # eq. 22-24
+            if j <= na:
+                model[:, j] += pts["sigma_y"] * np.einsum(
+                    "gi,gi->g", abar[:, j:], abar[:, :na + 1 - j])
+            if j < nb:
+                for i in range(self.m):
+                    b = tb[:, na + 1 + i * nb:na + 1 + (i + 1) * nb]
+                    model[:, j] += pts["sigma_u"][:, i] * np.einsum(
+                        "gi,gi->g", b[:, j:], b[:, :nb - j])
+        diff = model - sample
+        return np.sqrt(np.einsum("gk,gk->g", diff, diff))                  # eq. 29
+
+    def _sr_cost(self, pts: dict[str, np.ndarray]) -> np.ndarray:
+        """Part II eq. 13-17 on the one-lag-larger covariance ``Sigma_{n+1}``."""
+        s1 = self.blocks.sbar1
+        na, nb, m = self.na, self.nb, self.m
+        g = pts["thetabar"].shape[0]
+        tb = pts["thetabar"]
+        d1 = np.concatenate([np.repeat(pts["sigma_y"][:, None], na + 2, axis=1)]
+                            + [np.repeat(pts["sigma_u"][:, i:i + 1], nb + 1, axis=1)
+                               for i in range(m)], axis=1)                  # Dbar_{n+1}(P')
+        s1_inv = self._s1_inv()
+        h = np.sqrt(d1)
+        c = h[:, :, None] * s1_inv[None] * h[:, None, :]
+        lam = np.linalg.eigvalsh(_sym(c))[:, -1]
+        scale = np.where(lam > 0, 1.0 / np.where(lam > 0, lam, 1.0), 0.0)  # P'' = scale * P'
+        v1 = np.zeros((g, s1.shape[0]))
+        v2 = np.zeros_like(v1)
+        v1[:, :na + 1] = tb[:, :na + 1]
+        v2[:, 1:na + 2] = tb[:, :na + 1]
+        for i in range(m):
+            src = tb[:, na + 1 + i * nb:na + 1 + (i + 1) * nb]
+            off = na + 2 + i * (nb + 1)
+            v1[:, off:off + nb] = src                                       # eq. 14
+            v2[:, off + 1:off + nb + 1] = src                               # eq. 15
+        shat = s1[None] - scale[:, None, None] * (d1[:, :, None] * np.eye(s1.shape[0])[None])
+        return (np.einsum("gi,gij,gj->g", v1, shat, v1)
+                + np.einsum("gi,gij,gj->g", v2, shat, v2))                  # eq. 17
+
+    def _s1_inv(self) -> np.ndarray:
+        if not hasattr(self, "_s1i"):
+            s1 = self.blocks.sbar1
+            ev = np.linalg.eigvalsh(s1)
+            if ev[0] <= SINGULAR_RTOL * ev[-1]:
+                raise Singular("one-lag-larger covariance is singular")
+            self._s1i = _sym(np.linalg.inv(s1))
+        return self._s1i
+
+    # ---------------------------------------------------------------- search
+    def evaluate(self, criterion: str, params: np.ndarray, eq16b: bool = False
+                 ) -> tuple[np.ndarray, dict]:
+        pts = self.points(self.sigma_u_of(params), eq16b)
+        return self.cost(criterion, pts), pts
+
+    def solve(self, criterion: str) -> dict[str, Any]:
+        """Minimise the criterion over the admissible set (RFS paper eq. 23)."""
+        m = self.m
+        if m == 1:
+            grid = np.linspace(0.0, 1.0, GRID)[:, None]
+        else:
+            n_ang = 7 if m == 2 else 4
+            axes = [np.linspace(0.0, np.pi / 2, n_ang)] * (m - 1) + [np.linspace(0.0, 1.0, 9)]
+            grid = np.stack([a.ravel() for a in np.meshgrid(*axes, indexing="ij")], axis=1)
+        costs, _ = self.evaluate(criterion, grid)
+        costs = np.where(np.isfinite(costs), costs, np.inf)
+        best = int(np.argmin(costs))
+        x_best, j_best = grid[best].copy(), float(costs[best])
+
+        def f(x: np.ndarray) -> float:
+            c, _ = self.evaluate(criterion, np.asarray(x, dtype=np.float64).reshape(1, m))
+            v = float(c[0])
+            return v if np.isfinite(v) else np.inf
+
+        if m == 1:
+            lo = float(grid[max(best - 1, 0), 0])
+            hi = float(grid[min(best + 1, GRID - 1), 0])
+            res = minimize_scalar(lambda r: f(np.array([r])), bounds=(lo, hi),
+                                  method="bounded", options={"xatol": 1e-12})
+            if float(res.fun) < j_best:
+                x_best, j_best = np.array([float(res.x)]), float(res.fun)
+        else:
+            bounds = [(0.0, np.pi / 2)] * (m - 1) + [(0.0, 1.0)]
+            scale = float(np.median(costs[np.isfinite(costs)])) if np.isfinite(costs).any() else 1
+            res = minimize(f, x_best, method="Nelder-Mead", bounds=bounds,
+                           options={"xatol": 1e-8, "fatol": 1e-13 * max(scale, 1e-300),
+                                    "maxiter": 600 * m})
+            if float(res.fun) < j_best:
+                x_best, j_best = np.asarray(res.x, dtype=np.float64), float(res.fun)
+        cost, pts = self.evaluate(criterion, x_best.reshape(1, m), eq16b=True)
+        flags = []
+        rho = float(x_best[-1])
+        if rho <= 1e-9:
+            flags.append("boundary:sigma_u=0")
+        elif rho >= 1 - 1e-9:
+            flags.append("boundary:sigma_y=0")
+        return {
+            "theta": pts["theta"][0],
+            "sigma_y": float(pts["sigma_y"][0]),
+            "sigma_u": pts["sigma_u"][0],
+            "cost": float(cost[0]),
+            "params": x_best,
+            "flags": flags,
+        }
+
+    def curve(self, n_points: int, params: np.ndarray | None = None) -> dict[str, Any]:
+        """``n_points`` points of ``S(Sigma)`` (Part II Theorem 1), ``sigma_u`` from 0 to max.
+
+        Several inputs: along the ray through ``params`` (the optimum's direction).
+        """
+        rho = np.linspace(0.0, 1.0, n_points)
+        if self.m == 1:
+            grid = rho[:, None]
+        else:
+            ang = np.zeros(self.m - 1) if params is None else params[:-1]
+            grid = np.concatenate([np.repeat(ang[None], n_points, 0), rho[:, None]], axis=1)
+        pts = self.points(self.sigma_u_of(grid))
+        su = pts["sigma_u"][:, 0] if self.m == 1 else pts["sigma_u"]
+        return {"sigma_u": su, "sigma_y": pts["sigma_y"]}
+
+
+def solve_blocks(blocks: Blocks, na: int, nb: int, m: int, criterion: str,
+                 curve_points: int = 0) -> dict[str, Any]:
+    """Full offline solution, or ``{"singular": reason}`` when nothing is identifiable."""
+    try:
+        prob = FrischProblem(blocks, na, nb, m)
+        sol = prob.solve(criterion)
+        if curve_points:
+            sol["curve"] = prob.curve(curve_points, sol["params"])
+    except (Singular, np.linalg.LinAlgError) as exc:
+        return {"singular": str(exc) or "singular covariance"}
+    sol["sigma_u_max"] = prob.sigma_u_max
+    sol["sigma_y_max"] = prob.sigma_y_max
+    return sol

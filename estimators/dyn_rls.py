@@ -1,0 +1,112 @@
+"""Normalised-gain recursive least squares with forgetting (RFS paper eq. 24-26, 28-30, 36).
+
+Linden, Vinsonneau and Burnham, "Gradient-based approaches for recursive
+Frisch scheme identification", section 4.2; Ljung (1999), section 11.2.
+
+Regression (eq. 28): ``y_k = phi_k^T theta + e_k`` with ``phi_k = [-y_{k-1} ..
+-y_{k-na}, u_{k-1} .. u_{k-nb}]``. With ``gamma_k = 1/W_k``, ``W_k = lambda
+W_{k-1} + 1`` (eq. 26) the recursion (36) is::
+
+    L_k   = P_{k-1} phi_k / (phi_k^T P_{k-1} phi_k + (1-gamma_k)/gamma_k)       (36b)
+    theta = theta + L_k (y_k - phi_k^T theta)                                 (36a)
+    P_k   = (P_{k-1} - P_{k-1} phi phi^T P_{k-1} / (...)) / (1 - gamma_k)          (36c)
+
+so that ``P_k`` is the inverse of the *normalised* covariance ``R_k = S_k/W_k``
+(``S_k = lambda S_{k-1} + phi_k phi_k^T``). The recursion starts from ``P_0 =
+p0 I`` with prior weight ``W_0 = 1``: ``S_0 = I/p0``, i.e. a ridge of ``1/p0``
+that forgetting washes out; with ``lambda = 1``, ``theta_k`` is exactly the
+ridge-regularised LS estimate of eq. 29. ``(1-gamma_k)/gamma_k = lambda W_{k-1}``
+and ``1/(1-gamma_k) = W_k / (lambda W_{k-1})`` are used in that form.
+
+The LS loss ``V_k = sum_i beta_i^k (y_i - phi_i^T theta_k)^2`` (plus the prior
+term) follows the classical identity ``V_k = lambda V_{k-1} + e_k^2 lambda W_{k-1}
+/ (phi^T P phi + lambda W_{k-1})`` with the a-priori error ``e_k``.
+"""
+
+from __future__ import annotations
+
+from math import sqrt
+from typing import Any
+
+import numpy as np
+
+
+class RLSCore:
+    """State of eq. 36 for ``p`` parameters: ``theta``, ``P``, ``W`` (= 1/gamma), loss."""
+
+    def __init__(self, p: int, lam: float, p0: float) -> None:
+        self.p, self.lam, self.p0 = p, lam, p0
+        self.theta = np.zeros(p)
+        self.P = np.eye(p) * p0
+        self.W = 1.0        # 1/gamma including the prior's unit weight
+        self.Wd = 0.0       # weight of the data alone (eq. 26 started at gamma_1 = 1)
+        self.V = 0.0
+        self.count = 0
+
+    def run(self, phis: np.ndarray, ys: np.ndarray) -> None:
+        """Eq. 36 for each row of ``phis`` (oldest first); commits only at the end."""
+        lam = self.lam
+        theta = self.theta.copy()
+        P = self.P.copy()
+        W, Wd, V = self.W, self.Wd, self.V
+        outer = np.outer
+        for phi, y in zip(phis, ys, strict=True):
+            lw = lam * W                    # (1 - gamma_k) / gamma_k
+            W = lw + 1.0
+            Wd = lam * Wd + 1.0
+            pphi = P @ phi
+            den = float(phi @ pphi) + lw
+            e = float(y - phi @ theta)
+            theta += pphi * (e / den)                           # eq. 36a-b
+            v = pphi * (1.0 / sqrt(den))
+            P -= outer(v, v)                                    # exactly symmetric
+            P *= W / lw                                         # eq. 36c
+            V = lam * V + e * e * lw / den
+        self.theta, self.P, self.W, self.Wd, self.V = theta, P, W, Wd, V
+        self.count += len(ys)
+
+    def step(self, phi: np.ndarray, y: float) -> None:
+        """One row, in place (used inside the RFS recursion)."""
+        lam = self.lam
+        lw = lam * self.W
+        self.W = lw + 1.0
+        self.Wd = lam * self.Wd + 1.0
+        pphi = self.P @ phi
+        den = float(phi @ pphi) + lw
+        e = float(y - phi @ self.theta)
+        self.theta += pphi * (e / den)
+        v = pphi * (1.0 / sqrt(den))
+        self.P -= np.outer(v, v)
+        self.P *= self.W / lw
+        self.V = lam * self.V + e * e * lw / den
+        self.count += 1
+
+    def ridge(self) -> float:
+        """The prior's share of ``R_k`` (``lambda^k / (p0 W_k)``)."""
+        return float(self.lam ** self.count) / (self.p0 * self.W)
+
+    def summary(self) -> dict[str, Any]:
+        """theta, residual variance and the nominal parameter covariance ``s^2 S_k^-1``."""
+        dof = self.Wd - self.p
+        ev = np.linalg.eigvalsh(self.P)
+        r_min = 1.0 / ev[-1] if ev[-1] > 0 else 0.0
+        out: dict[str, Any] = {"theta": self.theta.copy()}
+        out["well_conditioned"] = bool(r_min > 100.0 * self.ridge())
+        s2 = self.V / dof if dof > 0 else None
+        out["residual_variance"] = s2
+        if s2 is not None:
+            cov = s2 * self.P / self.W
+            cov = 0.5 * (cov + cov.T)
+            out["covariance"] = cov
+            out["theta_std"] = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        return out
+
+    def get_state(self) -> dict[str, Any]:
+        return {"theta": self.theta.copy(), "P": self.P.copy(), "W": float(self.W),
+                "Wd": float(self.Wd), "V": float(self.V), "count": int(self.count)}
+
+    def set_state(self, d: dict[str, Any]) -> None:
+        self.theta = np.array(d["theta"], dtype=np.float64)
+        self.P = np.array(d["P"], dtype=np.float64)
+        self.W, self.Wd, self.V = float(d["W"]), float(d["Wd"]), float(d["V"])
+        self.count = int(d["count"])
