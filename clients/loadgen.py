@@ -37,7 +37,7 @@ import wire
 
 from .client import Client, FrischError
 from .loadgen_daemon import SpawnedDaemon, connect, find_pid, free_port
-from .loadgen_publisher import publisher_main
+from .loadgen_publisher import make_data, publisher_main, ring_rows
 from .loadgen_query import query_main
 from .loadgen_sink import sink_main
 from .loadgen_stats import (
@@ -234,16 +234,23 @@ class LoadGen:
         self.config = resolve_config(a.kind, parse_set(a.set))
         self.out = self._skeleton()
         created = False
+        self.sink_pool: Pool | None = None
+        self.base_pool: Pool | None = None
         try:
             self._start_daemon()
             self._create_sessions()
             created = True
             if not a.create_only:
+                if a.baseline:
+                    self._prepare_baseline()
                 self._load_phase()
                 if a.baseline:
                     self._baseline_phase()
         finally:
             self.progress.finish()
+            for pool in (self.base_pool, self.sink_pool):
+                if pool is not None:
+                    pool.close()
             self._cleanup(created)
         self.out["load_average_after"] = load_average()
         return self.out
@@ -344,6 +351,8 @@ class LoadGen:
             "endpoint": endpoint, "prefix": a.prefix, "names": names,
             "pub_id": f"lg-{self.run_id}-{tag}{k}", "kind": a.kind, "config": self.config,
             "rows": a.rows, "rate": per_rate, "max_messages": per_max, "seed": a.seed + k,
+            # made here, so that workers need not import the estimators (seconds each)
+            "data": make_data(a.kind, self.config, ring_rows(a.rows), a.seed + k),
         } for k, names in enumerate(groups)]
 
     def _tick(self, pool: Pool, t0: float, what: str, n_pub: int) -> None:
@@ -383,6 +392,8 @@ class LoadGen:
                         "key": wire.channel_key(a.prefix, target, "estimate"),
                         "expected": 1 if a.query_target == "one" else len(self.names),
                         "rate": a.query_rate, "timeout": a.timeout})
+                if self.base_pool is not None:
+                    self._start_baseline_publishers()
                 pool.ready(timeout=120.0)
                 unmatched = sum(w.info.get("unmatched", 0) for w in pubs if w.info)
                 if unmatched:
@@ -503,48 +514,65 @@ class LoadGen:
                         estimate_publications_received=sum(watchers.counts))
 
     # ------------------------------------------------------------ baseline
+    def _prepare_baseline(self) -> None:
+        """Start the sink and the baseline publishers now: they idle until their phase.
+
+        Started before the service phase so that their start-up (seconds of
+        imports on a loaded machine) overlaps it instead of adding to it.
+        """
+        a = self.a
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        specs = self._publisher_specs(endpoint, "b")
+        wait_go = 2 * a.duration + a.drain_timeout + a.final_wait + 300.0
+        for spec in specs:
+            spec["go_timeout"] = wait_go
+        self.sink_pool = Pool(0)
+        self.sink = self.sink_pool.start("sink", sink_main, {"endpoint": endpoint,
+                                                             "prefix": a.prefix,
+                                                             "lifetime": wait_go + 600.0},
+                                         with_progress=False)
+        self.base_pool = Pool(len(specs))
+        self.base_specs = specs
+
+    def _start_baseline_publishers(self) -> None:
+        self.sink_pool.ready(timeout=60.0)       # publishers in client mode need it listening
+        for k, spec in enumerate(self.base_specs):
+            self.base_pool.start(f"baseline-{k}", publisher_main, spec)
+
     def _baseline_phase(self) -> None:
         a = self.a
-        port = free_port()
-        endpoint = f"tcp/127.0.0.1:{port}"
-        specs = self._publisher_specs(endpoint, "b")
-        with Pool(len(specs)) as pool:
-            self.progress.note("baseline: count-only zenoh subscriber, same publishers ...")
-            sink_pool = Pool(0)
-            try:
-                sink = sink_pool.start("sink", sink_main, {"endpoint": endpoint,
-                                                           "prefix": a.prefix},
-                                       with_progress=False)
-                sink_pool.ready(timeout=60.0)
-                pubs = [pool.start(f"baseline-{k}", publisher_main, s)
-                        for k, s in enumerate(specs)]
-                pool.ready(timeout=120.0)
-                t0 = time.monotonic() + 0.2
-                pool.go(t0, t0 + a.duration)
-                pool.collect(pubs, timeout=a.duration + 60.0,
-                             tick=lambda: self._tick(pool, t0, "raw ", len(pubs)))
-                self.progress.finish()
-                results = [w.result for w in pubs if w.result]
-                sent = sum(r["sent_messages"] for r in results)
-                t_last = max(r["t_last"] for r in results)
-                received, t_seen = 0, time.monotonic()
-                deadline = time.monotonic() + a.drain_timeout
-                while time.monotonic() < deadline:
-                    sink.send("count")
-                    _, received, t_seen = sink.expect("count", 10.0)
-                    if received >= sent:
-                        break
-                    time.sleep(0.01)
-                secs = max(t_last - t0, 1e-9)
-                base = sent / secs
-                self.out.update(
-                    baseline_messages_per_s=base, baseline_samples_per_s=base * a.rows,
-                    baseline_sent_messages=sent, baseline_received_messages=received,
-                    baseline_lost_messages=sent - received,
-                    baseline_received_per_s=received / max(t_seen - t0, 1e-9),
-                    ratio=(self.out["messages_per_s"] or 0.0) / base if base else None)
-            finally:
-                sink_pool.close()
+        pool = self.base_pool
+        pool.ready(timeout=120.0)
+        unmatched = sum(w.info.get("unmatched", 0) for w in pool.workers if w.info)
+        if unmatched:
+            raise LoadgenError(f"{unmatched} baseline publishers never matched the sink")
+        self.progress.note("baseline: the same publishers against a count-only zenoh "
+                           "subscriber ...")
+        pubs = list(pool.workers)
+        t0 = time.monotonic() + 0.2
+        pool.go(t0, t0 + a.duration)
+        pool.collect(pubs, timeout=a.duration + 60.0,
+                     tick=lambda: self._tick(pool, t0, "raw ", len(pubs)))
+        self.progress.finish()
+        results = [w.result for w in pubs if w.result]
+        sent = sum(r["sent_messages"] for r in results)
+        t_last = max(r["t_last"] for r in results)
+        received, t_seen = 0, time.monotonic()
+        deadline = time.monotonic() + a.drain_timeout
+        while time.monotonic() < deadline:
+            self.sink.send("count")
+            _, received, t_seen = self.sink.expect("count", 10.0)
+            if received >= sent:
+                break
+            time.sleep(0.01)
+        secs = max(t_last - t0, 1e-9)
+        base = sent / secs
+        self.out.update(
+            baseline_messages_per_s=base, baseline_samples_per_s=base * a.rows,
+            baseline_sent_messages=sent, baseline_received_messages=received,
+            baseline_lost_messages=sent - received,
+            baseline_received_per_s=received / max(t_seen - t0, 1e-9),
+            ratio=(self.out["messages_per_s"] or 0.0) / base if base else None)
 
     # ------------------------------------------------------------ cleanup
     def _cleanup(self, created: bool) -> None:

@@ -150,7 +150,9 @@ def publisher_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: 
 
         names: list[str] = spec["names"]
         rows = int(spec["rows"])
-        data = make_data(spec["kind"], spec["config"], ring_rows(rows), int(spec["seed"]))
+        data = spec.get("data")
+        if data is None:
+            data = make_data(spec["kind"], spec["config"], ring_rows(rows), int(spec["seed"]))
         ring = PayloadRing(data, rows, spec["pub_id"])
         session = _open(spec["endpoint"], spec.get("mode", "client"))
         pubs = [session.declare_publisher(wire.channel_key(spec["prefix"], name, "samples"),

@@ -1,0 +1,124 @@
+"""``frisch loadgen``: payload encoding, figure helpers, and smoke runs over real zenoh.
+
+No timing assertions: the smoke runs check that nothing is lost and that
+every figure is reported and finite.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import wire
+from clients.loadgen import assign, resolve_config, session_names
+from clients.loadgen_publisher import PayloadRing, make_data, ring_rows
+from clients.loadgen_stats import Decimator, latency_summary, match_update_latency
+
+FRISCH = str(Path(sys.executable).parent / "frisch")
+LATENCY_KEYS = ("p50", "p90", "p99", "p999", "max")
+
+
+# ------------------------------------------------------------------ units
+@pytest.mark.parametrize("rows", [1, 3, 100])
+def test_payload_ring_decodes_like_wire_encode(rows: int) -> None:
+    data = make_data("bbrf", resolve_config("bbrf", {}), ring_rows(rows), seed=1)
+    ring = PayloadRing(data, rows, "pub-x")
+    for slot, seq in ((0, 0), (5, 12345), (len(ring.prefixes) + 2, 2**40)):
+        got_rows, pub, got_seq = wire.decode_samples(ring.message(slot, seq))
+        k = slot % len(ring.prefixes)
+        want = data[k * rows:(k + 1) * rows]
+        ref_rows, ref_pub, ref_seq = wire.decode_samples(
+            wire.encode_samples(want, pub="pub-x", seq=seq))
+        assert pub == ref_pub == "pub-x"
+        assert got_seq == ref_seq == seq
+        np.testing.assert_array_equal(got_rows, ref_rows)
+
+
+def test_make_data_has_the_kinds_width() -> None:
+    import estimators
+
+    for kind in estimators.kinds():
+        cfg = resolve_config(kind, {})
+        est = estimators.create(kind, **cfg)
+        data = make_data(kind, cfg, 64, seed=0)
+        assert data.shape == (64, est.width), kind
+
+
+def test_latency_summary() -> None:
+    empty = latency_summary([])
+    assert empty["count"] == 0 and all(empty[k] is None for k in LATENCY_KEYS)
+    s = latency_summary(np.arange(1, 1001) * 1e-3)       # 1..1000 ms
+    assert s["count"] == 1000 and s["max"] == pytest.approx(1000.0)
+    assert s["p50"] <= s["p90"] <= s["p99"] <= s["p999"] <= s["max"]
+
+
+def test_match_update_latency_first_publication_that_includes_the_row() -> None:
+    records = [("a", "p", 1, 0.0), ("a", "p", 5, 1.0), ("a", "p", 9, 2.0), ("b", "p", 1, 0.0)]
+    arrivals = {("a", "p"): (np.array([0.5, 1.5, 2.5]), np.array([1, 6, 7]))}
+    lat, unmatched = match_update_latency(records, arrivals)
+    assert sorted(lat.tolist()) == [0.5, 0.5]           # seq_end 1 at 0.5, 5 at 1.5
+    assert unmatched == 2                               # 9 never published, "b" never seen
+
+
+def test_decimator_stays_bounded() -> None:
+    d = Decimator(cap=100)
+    for i in range(10_000):
+        if d.offer():
+            d.add(i)
+    assert len(d.items) < 100 and d.items == sorted(d.items) and d.items[0] == 0
+
+
+def test_assign_partitions_or_shares() -> None:
+    names = session_names("x", 5)
+    groups = assign(names, 2)
+    assert sorted(n for g in groups for n in g) == names
+    assert assign(names[:2], 3) == [[names[0]], [names[1]], [names[0]]]
+
+
+# ------------------------------------------------------------------ smoke runs
+def _finite(x: object) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _run(*args: str, timeout: float = 90.0) -> dict:
+    proc = subprocess.run([FRISCH, "loadgen", *args, "--json"], capture_output=True, text=True,
+                          timeout=timeout)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout)
+
+
+@pytest.mark.e2e
+def test_loadgen_smoke_spawned_daemon_with_baseline() -> None:
+    r = _run("--spawn-daemon", "--publish-interval", "0.05", "--duration", "2", "--rate", "200",
+             "--sessions", "2", "--rows", "2", "--query-rate", "20", "--watchers", "2",
+             "--baseline")
+    assert r["lost"] == 0
+    assert r["sent_samples"] == r["accounted_samples"] == 2 * r["sent_messages"] > 0
+    assert r["daemon_rejected_samples"] == 0 and r["daemon_missing_samples"] == 0
+    for key in ("messages_per_s", "samples_per_s", "accounted_samples_per_s",
+                "daemon_cpu_percent", "daemon_rss_mb", "baseline_messages_per_s", "ratio",
+                "create_sessions_per_s"):
+        assert _finite(r[key]), (key, r[key])
+    assert r["baseline_lost_messages"] == 0
+    for key in ("query_latency_ms", "update_latency_ms"):
+        assert r[key]["count"] > 0, key
+        for p in LATENCY_KEYS:
+            assert _finite(r[key][p]), (key, p, r[key][p])
+    assert r["query_incomplete"] == 0 and r["query_errors"] == 0
+    assert r["update_latency_unmatched"] == 0
+
+
+@pytest.mark.e2e
+def test_loadgen_create_only_against_a_running_daemon_cleans_up(daemon) -> None:
+    proc, client = daemon
+    r = _run("--connect", proc.endpoint, "--create-only", "--sessions", "30",
+             "--name-prefix", "lg-test")
+    assert r["sessions"] == 30 and _finite(r["create_sessions_per_s"])
+    assert r["daemon_pid"] is None and r["daemon_pid_source"]   # test ids carry no pid
+    assert client.list("lg-test/**") == {}                        # deleted at the end
