@@ -49,6 +49,11 @@ import math
 
 import numpy as np
 
+#: A covariance is accepted as positive definite when every Cholesky pivot
+#: ``L_ii^2 / Sigma_ii`` (1 - R^2 of variable i regressed on the previous ones)
+#: exceeds this; exactly singular matrices otherwise pass on rounding error.
+MIN_PIVOT = 1e-13
+
 __all__ = [
     "FrischSet",
     "SolutionSets",
@@ -142,9 +147,12 @@ def _positive_definite(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     k, n, _ = cov.shape
     if np.isfinite(cov).all():
         try:
-            return np.ones(k, dtype=bool), np.linalg.cholesky(cov)
+            chol = np.linalg.cholesky(cov)
         except np.linalg.LinAlgError:
             pass
+        else:
+            ok = _pivots_ok(chol, cov)
+            return ok, (chol if ok.all() else np.where(ok[:, None, None], chol, np.eye(n)))
     ok = np.isfinite(cov).all(axis=(1, 2))
     chol = np.empty_like(cov)
     eye = np.eye(n)
@@ -154,7 +162,16 @@ def _positive_definite(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         except np.linalg.LinAlgError:
             ok[i] = False
             chol[i] = eye
-    return ok, chol
+    ok &= _pivots_ok(chol, np.where(ok[:, None, None], cov, eye))
+    return ok, np.where(ok[:, None, None], chol, eye)
+
+
+def _pivots_ok(chol: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """Rank guard on a stack of Cholesky factors (see :data:`MIN_PIVOT`)."""
+    piv = np.diagonal(chol, axis1=-2, axis2=-1) ** 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel = piv / np.diagonal(cov, axis1=-2, axis2=-1)
+    return (rel > MIN_PIVOT).all(axis=-1)
 
 
 def window_boxes(cov: np.ndarray, normalize: int
@@ -263,6 +280,8 @@ def frisch_set(cov: np.ndarray, normalize: int) -> FrischSet:
     try:
         chol = np.linalg.cholesky(cov)
     except np.linalg.LinAlgError:
+        return nothing
+    if not _pivots_ok(chol, cov):
         return nothing
     p = np.linalg.inv(cov)
     p = 0.5 * (p + p.T)

@@ -396,10 +396,11 @@ class Frisch(Estimator):
         if cov is None:
             out.update(ready=False, reason="no samples yet")
             return out
-        fs = frisch_set(cov, k)
-        if not fs.ok:
+        need = n + int(cfg.demean)
+        fs = frisch_set(cov, k) if self.samples >= need else None
+        if fs is None or not fs.ok:
             out.update(ready=False, reason="covariance is not positive definite "
-                                           f"(need >= {n + int(cfg.demean)} independent rows)")
+                                           f"(need >= {need} linearly independent rows)")
             return out
         out.update(_describe(fs))
         if not fs.maxcor_one:
