@@ -269,28 +269,29 @@ def v_eval(bl: Blocks, sigma: float, jbar: np.ndarray) -> VEval | None:
     (eq. 66-68 after expanding ``F^-1'`` and ``F^-1''``).
     Returns ``None`` when ``G`` loses column rank.
     """
+    na, nb = bl.lay.na, bl.lay.nb
     G = bl.Sdp - sigma * jbar
     f = G.T @ bl.xi
     F = G.T @ G
-    df = -jbar.T @ bl.xi
-    JG = jbar.T @ G
-    dF = -(JG + JG.T)
     try:
-        sol = _solve(F, np.column_stack([f, df]))
+        Finv = _inv(F)
     except np.linalg.LinAlgError:
         return None
-    theta = sol[:, 0]
-    if not np.all(np.isfinite(sol)):
+    theta = Finv @ f
+    if not np.all(np.isfinite(theta)):
         return None
     r = G @ theta - bl.xi
     V = float(r @ r)
-    d2F = 2.0 * (jbar.T @ jbar)
+    df = np.zeros(na + nb)
+    df[na:] = -bl.xi[:nb]                 # f' = -J_bar^T xi
+    JG = np.zeros_like(F)
+    JG[na:] = G[:nb]                      # J_bar^T G
+    dF = -(JG + JG.T)
     dFt = dF @ theta
-    dV = float(-2.0 * df @ theta + theta @ dFt)
+    dV = float(-2.0 * (df @ theta) + theta @ dFt)
     w = df - dFt
-    # F^-1 w = F^-1 df - F^-1 dF theta
-    Fw = sol[:, 1] - _solve(F, dFt)
-    d2V = float(-2.0 * w @ Fw + theta @ d2F @ theta)
+    tb = theta[na:]
+    d2V = float(-2.0 * (w @ (Finv @ w)) + 2.0 * (tb @ tb))   # theta^T F'' theta
     return VEval(V=V, theta=theta, dV=dV, d2V=d2V)
 
 
