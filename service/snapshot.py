@@ -189,14 +189,17 @@ class Snapshotter:
         doc = read_snapshot(self.path)
         d = self.daemon
         restored = 0
-        carried = list(doc.get("carried") or [])
-        for rec in doc.get("sessions") or []:
+        carried: list[dict[str, Any]] = []
+        # records carried by an earlier daemon get another chance here
+        for rec in [*(doc.get("sessions") or []), *(doc.get("carried") or [])]:
             name = rec.get("name")
             why = None
             if not isinstance(name, str):
                 why = "bad_record"
             elif not d.owns(name):
                 why = "not_owned"
+            elif name in d.sessions:
+                why = "duplicate"
             else:
                 try:
                     est = estimators.from_state(record_state(rec))
@@ -228,6 +231,9 @@ class Snapshotter:
                 with d._reg_lock:
                     sessions = list(d.sessions.values())
                 records = [session_record(s) for s in sessions]
+                live = {r["name"] for r in records}
+                # a session created since under a carried name replaces the old record
+                self.carried = [r for r in self.carried if r.get("name") not in live]
                 doc = {"magic": MAGIC, "format": FORMAT, "daemon": d.cfg.id,
                        "prefix": d.prefix, "owns": list(d.cfg.owns), "time": time.time(),
                        "sessions": records, "carried": self.carried}
