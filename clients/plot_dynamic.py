@@ -2,7 +2,9 @@
 
 * :func:`draw_series` — RFS paper Fig. 2: one panel per component of the main
   parameter vector (θ = a1.., b1..) and per noise variance, every session
-  overlaid (offline Frisch, RAFS, RFS, RLS on the same data), truth dashed.
+  overlaid (offline Frisch, RAFS, RFS, RLS on the same data), truth dashed. A
+  session with a single estimate among others with a history (an offline
+  solution fed all its data at once) is drawn as a horizontal line.
   This is also the generic picture of any kind: its main estimate key (see
   :data:`wire.summary.MAIN_KEYS`) and scalar noise keys over its history.
 * :func:`draw_current` — a bar chart of the current estimate when there is no
@@ -49,7 +51,7 @@ def series_keys(series: Sequence[Series], keys: Sequence[str] | None = None
             if main and main not in chosen:
                 chosen.append(main)
         for key in NOISE_KEYS:
-            if any(s.has(key) and is_number(s.latest.get(key)) for s in series):
+            if any(s.has(key) and _small(s.latest.get(key)) for s in series):
                 chosen.append(key)
         if not chosen:
             chosen = _numeric_keys(series[0].latest)[:6]
@@ -60,6 +62,13 @@ def series_keys(series: Sequence[Series], keys: Sequence[str] | None = None
     if not panels:
         raise PlotError("no numeric estimate to draw over time")
     return panels[:MAX_PANELS]
+
+
+def _small(value: Any) -> bool:
+    """A number or a short list of numbers (a noise variance per input / variable)."""
+    if isinstance(value, list):
+        return 0 < len(value) <= 8 and all(is_number(v) for v in value)
+    return is_number(value)
 
 
 def _numeric_keys(est: dict[str, Any]) -> list[str]:
@@ -84,6 +93,7 @@ def draw_series(fig: Any, series: Sequence[Series], *, truth: Any = None,
     rows, cols = _grid(len(panels))
     axes = fig.subplots(rows, cols, sharex=True, squeeze=False).reshape(-1)
     multi = len(series) > 1
+    long_axis = any(len(s.x) > 1 for s in series)
     for ax, (key, comp) in zip(axes, panels, strict=False):
         d = max(s.values(key).shape[1] for s in series if s.has(key))
         for si, s in enumerate(series):
@@ -91,6 +101,10 @@ def draw_series(fig: Any, series: Sequence[Series], *, truth: Any = None,
                 continue
             y = s.values(key)
             if y.shape[1] <= comp:
+                continue
+            if len(s.x) == 1 and long_axis:         # an offline solution: one estimate
+                ax.axhline(y[0, comp], color=colour(si), ls="-.", lw=1.3,
+                           label=f"{label_of(s, multi)}, {int(s.x[0])} samples")
                 continue
             style = "-" if len(s.x) > 1 else "o"
             ax.plot(s.x, y[:, comp], style, color=colour(si), lw=1.3, ms=4,
