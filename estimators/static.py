@@ -389,7 +389,7 @@ class Frisch(Estimator):
             "effective_samples": float(self._weight),
             "lower": None, "upper": None, "center": None,
             "box_volume": None, "simplex_volume": None, "vertices": None,
-            "maxcor_one": False,
+            "maxcor_one": False, "maxcor_margin": None, "max_noise_variances": None,
         }
         flags: list[str] = []
         cov = self.covariance()
@@ -752,9 +752,13 @@ class BBRF(Estimator):
             "lower": None, "upper": None, "center": None, "box_volume": None,
             "empty": False, "empty_coords": [],
             "simplex_volume": None, "vertices": None, "maxcor_one": False,
+            "maxcor_margin": None, "max_noise_variances": None,
             "window_lower": None, "window_upper": None, "window_box_volume": None,
             "total_simplex_volume": None, "total_box_volume": None, "total_maxcor_one": False,
         }
+        if cfg.intersection == "robust":
+            out.update(strict_lower=None, strict_upper=None, strict_empty=False,
+                       strict_box_volume=None)
         if self._has_last:                     # latest window, accepted or not
             fs = frisch_set(self._last_cov, k)
             out.update(_describe(fs))
