@@ -88,11 +88,7 @@ class Client:
 
     def request(self, key: str, body: dict[str, Any] | None = None, *,
                 timeout: float | None = None, parameters: str = "") -> list[dict[str, Any]]:
-        """All OK replies to a query; with none, an error reply raises :class:`FrischError`.
-
-        ``not_owned`` (a shard that does not own the name) is raised only when no
-        other error came back, so the owner's ``exists`` wins over a bystander.
-        """
+        """All OK replies to a query; the first error reply raises :class:`FrischError`."""
         payload = wire.encode(body) if body is not None else None
         selector = f"{key}?{parameters}" if parameters else key
         replies = self.z.get(selector, payload=payload, timeout=timeout or self.timeout,
@@ -102,7 +98,7 @@ class Client:
         for reply in replies:
             if reply.ok is not None:
                 ok.append(wire.decode(reply.ok.payload.to_bytes()))
-            elif err is None or err.code == "not_owned":
+            elif err is None:
                 err = FrischError(*wire.decode_error(reply.err.payload.to_bytes()))
         if err is not None and not ok:
             raise err
@@ -112,9 +108,25 @@ class Client:
         wire.check_name(name)
         replies = self.request(self._key(name, channel), body)
         if not replies:
-            raise FrischError("no_reply", f"no daemon answered {channel} for {name!r} "
-                                          "(is a daemon running, and does one own this name?)")
+            alive = self.alive()
+            if not alive:
+                raise FrischError("no_daemon", f"no daemon answered {channel} for {name!r}: "
+                                               f"none is alive under {self.prefix}/")
+            raise FrischError("not_owned", f"no daemon owns {name!r} ({len(alive)} alive: "
+                                           f"{', '.join(alive)}; see their --owns)")
         return replies[0]
+
+    def alive(self, timeout: float = 1.0) -> list[str]:
+        """Ids of the daemons whose liveliness token is up (``<prefix>/@daemon/<id>/alive``)."""
+        head = f"{self.prefix}/@daemon/"
+        ids = []
+        for reply in self.z.liveliness().get(wire.daemon_key(self.prefix, "**", "alive"),
+                                             timeout=timeout):
+            if reply.ok is not None:
+                key = str(reply.ok.key_expr)
+                if key.startswith(head) and key.endswith("/alive"):
+                    ids.append(key[len(head):-len("/alive")])
+        return sorted(set(ids))
 
     # ------------------------------------------------------------ lifecycle
     def create(self, name: str, kind: str, *, exist_ok: bool = False, **config: Any

@@ -294,10 +294,9 @@ class Daemon:
     def _concrete_name(self, query: zenoh.Query, channel: str) -> str | None:
         """Name addressed by a lifecycle query, or None when another daemon owns it.
 
-        A daemon that does not own the name answers ``not_owned`` (not counted as
-        its error): the client ignores it when an owner answers, and raises it when
-        nobody owns the name, so a create for an unowned name is an error, never a
-        silent drop.
+        A daemon that does not own the name stays silent (and counts it), so
+        shards and replicas never send bystander errors; the client turns "no
+        reply" into ``not_owned`` or ``no_daemon`` using the liveliness tokens.
         """
         key = str(query.key_expr)
         found = wire.split_channel_key(self.prefix, key)
@@ -311,9 +310,6 @@ class Daemon:
         if not self.owns(name):
             self.counters["not_owned"] += 1
             logs.log("not_owned", "debug", session=name, code="not_owned")
-            query.reply_err(wire.encode_error(
-                "not_owned", f"daemon {self.cfg.id} does not own {name!r} "
-                             f"(it owns {', '.join(self.cfg.owns)} under {self.prefix}/)"))
             return None
         return name
 
