@@ -42,15 +42,25 @@ def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
             raise np.linalg.LinAlgError("singular")
         return b / A[0, 0]
     if n == 2:
-        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        (a, c), (d, e) = A.tolist()
+        det = a * e - c * d
         if det == 0.0:
             raise np.linalg.LinAlgError("singular")
-        inv = np.array([[A[1, 1], -A[0, 1]], [-A[1, 0], A[0, 0]]]) / det
-        return inv @ b
+        if b.ndim == 1:
+            b0, b1 = b.tolist()
+            return np.array([(e * b0 - c * b1) / det, (a * b1 - d * b0) / det])
+        return (np.array([[e, -c], [-d, a]]) / det) @ b
     return np.linalg.solve(A, b)
 
 
 def _inv(A: np.ndarray) -> np.ndarray:
+    """``A^-1`` for a small square ``A`` (raises ``LinAlgError`` if singular)."""
+    if A.shape[0] == 2:
+        (a, c), (d, e) = A.tolist()
+        det = a * e - c * d
+        if det == 0.0:
+            raise np.linalg.LinAlgError("singular")
+        return np.array([[e / det, -c / det], [-d / det, a / det]])
     return _solve(A, np.eye(A.shape[0]))
 
 
@@ -60,9 +70,8 @@ def _lmin(A: np.ndarray) -> float:
     if n == 1:
         return float(A[0, 0])
     if n == 2:
-        a, d = float(A[0, 0]), float(A[1, 1])
-        b = 0.5 * (float(A[0, 1]) + float(A[1, 0]))
-        return 0.5 * (a + d) - math.hypot(0.5 * (a - d), b)
+        (a, b), (c, d) = A.tolist()
+        return 0.5 * (a + d) - math.hypot(0.5 * (a - d), 0.5 * (b + c))
     return float(np.linalg.eigvalsh(0.5 * (A + A.T))[0])
 
 
@@ -76,7 +85,8 @@ def _is_pd(M: np.ndarray) -> bool:
     if n == 1:
         return bool(M[0, 0] > 0.0)
     if n == 2:
-        return bool(M[0, 0] > 0.0 and M[0, 0] * M[1, 1] - M[0, 1] * M[1, 0] > 0.0)
+        (a, b), (c, d) = M.tolist()
+        return a > 0.0 and a * d - b * c > 0.0
     try:
         np.linalg.cholesky(M)
     except np.linalg.LinAlgError:

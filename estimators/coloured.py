@@ -433,21 +433,26 @@ class RfsColoured(_ColouredBase):
         aff = cc.step2_affine(bl, theta)
         Sy = cc.schur_y(bl)
         if Sy is not None:
+            iv: tuple[float, float] | None = None
             if not cc.feasible(aff, Sy, alpha):
                 iv = cc.alpha_interval(aff, Sy)
                 if iv is not None:
                     st.counters[1] += 1
                     alpha = _clip_inside(alpha, iv)
             vs = cc.varsigma(bl, aff, alpha)
-            abar = np.concatenate([[1.0], theta_prev[: lay.na]])
-            bb = float(theta_prev[lay.na:] @ theta_prev[lay.na:])
+            na = lay.na
+            abar = np.empty(na + 1)
+            abar[0] = 1.0
+            abar[1:] = theta_prev[:na]
+            tb = theta_prev[na:]
+            bb = float(tb @ tb)
             dvs = -float(abar @ aff.T1 @ abar) / bb if bb > 0 else 0.0  # eq. (80)
             if vs is not None and dvs != 0.0 and math.isfinite(dvs):
-                cand = alpha + (sigma - vs) / dvs
+                cand = alpha + (sigma - vs) / dvs      # eq. (59), Gauss-Newton J''
                 if cc.feasible(aff, Sy, cand):
                     alpha = cand
-                elif cc.feasible(aff, Sy, alpha):
-                    iv = cc._interval_from(aff, Sy, alpha)
+                else:
+                    iv = iv if iv is not None else cc.alpha_interval(aff, Sy)
                     if iv is not None:
                         st.counters[1] += 1
                         alpha = _clip_inside(cand, iv)
@@ -502,7 +507,7 @@ class RfsColoured(_ColouredBase):
             flags.append("rho_y0_not_positive")
         if not idf.identifiable:
             flags.append("not_identifiable")
-            out.update({"theta": None, "sigma_u": None, "rho_y": None})
+            out.update({"theta": None, "sigma_u": None, "rho_y": None, "alpha": None})
         out["flags"] = flags
         return out
 

@@ -205,8 +205,9 @@ def test_forgetting_tracks_a_parameter_change():
 def test_recursive_coincides_with_offline_at_k_10000(rfs_pairs):
     """Paper §5: the recursive estimates coincide with the offline ones after 10 000 steps.
 
-    Measured on these seeds: |theta_rfs - theta_off| <= 0.008 se(theta),
-    |sigma_rfs - sigma_off| <= 2e-4 se(sigma), |rho_rfs - rho_off| <= 0.008.
+    Measured on these seeds: |theta_rfs - theta_off| <= 0.011 se(theta),
+    |sigma_rfs - sigma_off| <= 4e-5 se(sigma), |rho_rfs - rho_off| <= 0.013
+    (rho_y's own spread over runs is 0.75).
     """
     for rfs, off in rfs_pairs:
         assert rfs["identifiable"] and off["identifiable"]
