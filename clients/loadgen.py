@@ -478,13 +478,14 @@ class LoadGen:
             if now > deadline or now - last_change > a.drain_idle:
                 break
             time.sleep(delay)
-            delay = min(delay * 1.5, 0.1)
+            delay = min(delay * 1.5, 0.02)
         t_drained = time.monotonic()
         self.progress.finish()
         streams = [s["stream"] for s in stats.values()]
         self.out.update(
             accounted_samples=accounted, lost=sent - accounted,
             accounted_samples_per_s=accounted / max(t_drained - t0, 1e-9),
+            accounted_messages_per_s=accounted / self.a.rows / max(t_drained - t0, 1e-9),
             drain_seconds=max(0.0, t_drained - t0 - self.out["publish_seconds"]),
             daemon_accepted_samples=sum(s.get("samples", 0) for s in streams),
             daemon_rejected_samples=sum(s.get("rejected", 0) for s in streams),
@@ -565,14 +566,15 @@ class LoadGen:
             if received >= sent:
                 break
             time.sleep(0.01)
-        secs = max(t_last - t0, 1e-9)
-        base = sent / secs
+        # the same definition as accounted_messages_per_s: start -> everything received
+        base = received / max(t_seen - t0, 1e-9)
+        service = self.out.get("accounted_messages_per_s") or 0.0
         self.out.update(
             baseline_messages_per_s=base, baseline_samples_per_s=base * a.rows,
             baseline_sent_messages=sent, baseline_received_messages=received,
             baseline_lost_messages=sent - received,
-            baseline_received_per_s=received / max(t_seen - t0, 1e-9),
-            ratio=(self.out["messages_per_s"] or 0.0) / base if base else None)
+            baseline_sent_messages_per_s=sent / max(t_last - t0, 1e-9),
+            ratio=service / base if base else None)
 
     # ------------------------------------------------------------ cleanup
     def _cleanup(self, created: bool) -> None:
@@ -617,6 +619,7 @@ def render_report(r: dict[str, Any]) -> str:
             ("samples sent", _num(r["sent_samples"])),
             ("samples accounted", _num(r["accounted_samples"])),
             ("samples/s accounted", _num(r["accounted_samples_per_s"])),
+            ("messages/s accounted", _num(r.get("accounted_messages_per_s"))),
             ("lost (sent - accounted)", _num(r["lost"])),
             ("rejected / duplicates", f"{_num(r.get('daemon_rejected_samples'))} / "
                                       f"{_num(r.get('daemon_duplicate_samples'))}"),
@@ -624,8 +627,8 @@ def render_report(r: dict[str, Any]) -> str:
             ("update latency ms", _ms(r["update_latency_ms"])),
         ]
         if "baseline_messages_per_s" in r:
-            rows += [("raw zenoh messages/s", _num(r["baseline_messages_per_s"])),
-                     ("service / raw", _num(r.get("ratio"), "{:.3f}"))]
+            rows += [("raw zenoh messages/s received", _num(r["baseline_messages_per_s"])),
+                     ("service / raw (received)", _num(r.get("ratio"), "{:.3f}"))]
     rows += [
         ("daemon CPU %", _num(r["daemon_cpu_percent"], "{:.0f}")),
         ("daemon RSS MB", _num(r["daemon_rss_mb"], "{:.1f}")),

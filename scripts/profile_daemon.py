@@ -81,10 +81,11 @@ def _short(frame: str) -> str:
     return f"{m['fn']} ({short})"
 
 
-def messages(client, prefix: str, daemon_id: str) -> int:
+def counters(client, prefix: str, daemon_id: str) -> tuple[int, int]:
+    """(messages, queries) counted by the daemon so far."""
     for st in client.request(wire.daemon_key(prefix, daemon_id, "status"), timeout=5.0):
-        return int(st["counters"]["messages"])
-    return 0
+        return int(st["counters"]["messages"]), int(st["counters"]["queries"])
+    return 0, 0
 
 
 def main() -> int:
@@ -115,8 +116,13 @@ def main() -> int:
         frisch = str(Path(sys.executable).parent / "frisch")
         lg = subprocess.Popen([frisch, "loadgen", "--connect", daemon.endpoint, "--json",
                                *lg_args], stdout=subprocess.PIPE, text=True)
+        started = time.monotonic() + 300.0         # wait for publishing to begin (bounded)
+        while counters(client, prefix, daemon.id)[0] == 0 and time.monotonic() < started:
+            if lg.poll() is not None:
+                raise RuntimeError("frisch loadgen exited before publishing")
+            time.sleep(0.1)
         time.sleep(args.warmup)
-        m0, t0 = messages(client, prefix, daemon.id), time.monotonic()
+        (m0, q0), t0 = counters(client, prefix, daemon.id), time.monotonic()
         cmd = [pyspy, "record", "--pid", str(daemon.pid), "--duration", str(int(args.seconds)),
                "--rate", str(args.rate), "--format", "raw", "--output", raw, "--threads", "--gil",
                "--nonblocking"]
@@ -124,7 +130,7 @@ def main() -> int:
             cmd.append("--native")
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                        timeout=args.seconds + 30)
-        m1, t1 = messages(client, prefix, daemon.id), time.monotonic()
+        (m1, q1), t1 = counters(client, prefix, daemon.id), time.monotonic()
         out, _ = lg.communicate(timeout=600)
         lg = None
         result = json.loads(out) if out.strip() else {}
@@ -136,23 +142,29 @@ def main() -> int:
             client.close()
         daemon.stop()
     threads, self_c, incl, total = parse_raw(raw)
-    n_msgs = max(m1 - m0, 1)
+    n_msgs, n_q = max(m1 - m0, 1), q1 - q0
     window = t1 - t0
-    us_per_sample = 1e6 / args.rate
+    us = 1e6 / args.rate                     # CPU microseconds one sample stands for
     print(f"loadgen: {' '.join(lg_args)}")
-    print(f"window {window:.2f}s: {n_msgs} messages ingested = {n_msgs / window:,.0f} msg/s; "
-          f"loadgen messages_per_s {result.get('messages_per_s', 0):,.0f}, accounted "
-          f"{result.get('accounted_samples_per_s', 0):,.0f} samples/s, lost {result.get('lost')}")
-    print(f"{total} samples at {args.rate} Hz over all threads = "
-          f"{total * us_per_sample / 1e6:.2f} CPU-s of Python = "
-          f"{total * us_per_sample / n_msgs:.2f} us/message\n")
-    print("per thread (us of Python per message):")
+    print(f"window {window:.2f}s: {n_msgs} messages ({n_msgs / window:,.0f}/s), {n_q} queries; "
+          f"loadgen sent {result.get('messages_per_s') or 0:,.0f} msg/s, accounted "
+          f"{result.get('accounted_samples_per_s') or 0:,.0f} samples/s, lost {result.get('lost')}")
+    print(f"{total} samples holding the GIL at {args.rate} Hz = {total * us / 1e6:.2f} s of "
+          f"Python in {window:.2f} s = {total * us / n_msgs:.2f} us/message"
+          + (f", {total * us / n_q:.0f} us/query" if n_q else ""))
+
+    def line(n: int, label: str) -> str:
+        per_q = f"{n * us / n_q:10.1f}" if n_q else ""
+        return f"  {n * us / n_msgs:9.2f} {per_q} {100 * n / max(total, 1):5.1f}%  {label}"
+
+    head = "  us/msg" + ("     us/query" if n_q else "") + "  share"
+    print(f"\nper thread:\n{head}")
     for name, n in threads.most_common():
-        print(f"  {n * us_per_sample / n_msgs:8.2f}  {100 * n / total:5.1f}%  {name}")
+        print(line(n, name))
     for title, counter in (("self", self_c), ("inclusive", incl)):
-        print(f"\ntop {args.top} by {title} time (us per message, % of samples):")
+        print(f"\ntop {args.top} by {title} time:\n{head}")
         for fn, n in counter.most_common(args.top):
-            print(f"  {n * us_per_sample / n_msgs:8.2f}  {100 * n / total:5.1f}%  {fn}")
+            print(line(n, fn))
     if not args.raw_out:
         os.unlink(raw)
     return 0
