@@ -140,6 +140,25 @@ def _field(default: Any, doc: str) -> Any:
 
 
 # ------------------------------------------------------------ weighted moments
+#: OpenBLAS runs a GEMM on several threads above about 2.6e5 multiply-adds;
+#: its workers then spin and, on a loaded machine, slow every later call by
+#: 10-30x. Batch Gram matrices are therefore stacked products of row chunks
+#: below that size, which stay on the calling thread.
+_GEMM_SINGLE = 200_000
+
+
+def _gram(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a.T @ b`` for tall (r, n) arrays as a stack of small single-threaded GEMMs."""
+    r, n = a.shape
+    chunk = max(8, _GEMM_SINGLE // (n * n))
+    if r <= chunk:
+        return a.T @ b
+    full = (r // chunk) * chunk
+    head = np.matmul(np.swapaxes(a[:full].reshape(-1, chunk, n), 1, 2),
+                     b[:full].reshape(-1, chunk, n)).sum(axis=0)
+    return head if full == r else head + a[full:].T @ b[full:]
+
+
 def _moments_update(weight: float, mean: np.ndarray, scatter: np.ndarray, x: np.ndarray,
                     lam: float, demean: bool) -> tuple[float, np.ndarray, np.ndarray]:
     """Exponentially weighted moments after a batch ``x`` [RFS eq. 24-26].
@@ -169,10 +188,10 @@ def _moments_update(weight: float, mean: np.ndarray, scatter: np.ndarray, x: np.
     old_w = decay * weight
     new_w = old_w + wb
     if not demean:                           # the mean is not needed (kept at 0)
-        return new_w, mean, decay * scatter + xw.T @ x
+        return new_w, mean, decay * scatter + _gram(xw, x)
     mean_b = xw.sum(axis=0) / wb
     xc = x - mean_b
-    scat_b = (xc if w is None else xc * w[:, None]).T @ xc
+    scat_b = _gram(xc if w is None else xc * w[:, None], xc)
     delta = mean_b - mean
     new_scatter = decay * scatter + scat_b + (old_w * wb / new_w) * np.outer(delta, delta)
     new_mean = mean + (wb / new_w) * (mean_b - mean)
