@@ -111,6 +111,17 @@ def _chol(M: np.ndarray) -> np.ndarray | None:
         return None
 
 
+def well_conditioned(A: np.ndarray, limit: float) -> bool:
+    """``cond(A) <= limit`` without dividing by a zero singular value."""
+    if not np.all(np.isfinite(A)):
+        return False
+    sv = np.linalg.svd(A, compute_uv=False)
+    return bool(sv[-1] > 0.0 and sv[0] <= limit * sv[-1])
+
+
+MAX_ABS = 1e100  # rows beyond this would overflow the second moments
+
+
 # grid sizes of the global searches (offline Step 1 over sigma_u, Step 2 over alpha)
 SIGMA_GRID = 41
 ALPHA_GRID = 41
@@ -402,7 +413,10 @@ def step2_affine(bl: Blocks, theta: np.ndarray) -> Affine:
         if N[0] < 0 or (N[0] == 0.0 and N[np.argmax(np.abs(N))] < 0):
             N = -N
     N = N / math.sqrt(float(N @ N))
-    rho0 = H.T @ _solve(H @ H.T, h)
+    try:
+        rho0 = H.T @ _solve(H @ H.T, h)
+    except np.linalg.LinAlgError:
+        rho0 = np.linalg.lstsq(H, h, rcond=None)[0]
     return Affine(H=H, h=h, N=N, rho0=rho0, T1=lay.toeplitz(N), T0=lay.toeplitz(rho0))
 
 
@@ -611,7 +625,10 @@ def identifiability(bl: Blocks, theta: np.ndarray, sigma: float, smax: float,
     m = sigma * (jbar @ theta)
     Omega = (s_eps2 * bl.Sdd + np.outer(m, m)) / max(n_eff, 1.0)
     Kn = K / scale
-    KtK_inv = np.linalg.inv(Kn.T @ Kn)
+    try:
+        KtK_inv = np.linalg.inv(Kn.T @ Kn)
+    except np.linalg.LinAlgError:
+        return Ident(False, "Step 1 equations are rank deficient", None, None, cond)
     A = KtK_inv @ Kn.T
     cov = (A @ Omega @ A.T) / np.outer(scale, scale)
     var = np.diag(cov)

@@ -35,7 +35,7 @@ from scipy import signal
 
 from . import col_core as cc
 from .base import Config, Estimator, check_float, check_int
-from .errors import ConfigError
+from .errors import ConfigError, RowsError
 from .registry import register
 
 # paper eq. (61)-(62) example
@@ -136,6 +136,12 @@ _INVALID = [
 ]
 
 
+def _check_magnitude(x: np.ndarray) -> None:
+    if float(np.abs(x).max()) > cc.MAX_ABS:
+        raise RowsError(f"values beyond {cc.MAX_ABS:g} would overflow the covariances",
+                        code="degenerate")
+
+
 class _ColouredBase(Estimator):
     """Shared bookkeeping: the weighted covariance of ``z_i`` (eq. 44-45)."""
 
@@ -217,6 +223,7 @@ class FrischColoured(_ColouredBase):
     row_recursive = True
 
     def _update(self, x: np.ndarray) -> None:
+        _check_magnitude(x)
         z = self._lay.regressors(self.hist, x)
         S, W, W2 = cc.accumulate(self.S, self.W, self.W2, z, self.config.forgetting)
         hist = self._new_hist(x)
@@ -224,8 +231,11 @@ class FrischColoured(_ColouredBase):
         self.count += z.shape[0]
 
     def _estimate(self) -> dict[str, Any]:
-        return solve_offline(self.S, self.W, self.W2, self.count, self._lay, self._jbar,
-                             self.config.identifiability_ratio, self.min_regressors)
+        try:
+            return solve_offline(self.S, self.W, self.W2, self.count, self._lay, self._jbar,
+                                 self.config.identifiability_ratio, self.min_regressors)
+        except np.linalg.LinAlgError as exc:  # pragma: no cover - numerically degenerate
+            return self._not_ready(f"numerical failure in the two-step solve: {exc}")
 
     def _get_state(self) -> dict[str, Any]:
         return self._base_state()
@@ -325,7 +335,8 @@ class RfsColoured(_ColouredBase):
         self.theta = np.zeros(nt)
         self.sigma = 0.0
         self.alpha = 0.0
-        self.counters = np.zeros(4, dtype=np.int64)  # sigma fallbacks, alpha proj, riv skips, -
+        # sigma_u fallbacks, alpha projections, RIV resets, numerically skipped steps
+        self.counters = np.zeros(4, dtype=np.int64)
         self._jsq = self._jbar[: nt]
 
     # ---------------------------------------------------------------- state
@@ -350,6 +361,7 @@ class RfsColoured(_ColouredBase):
 
     # --------------------------------------------------------------- update
     def _update(self, x: np.ndarray) -> None:
+        _check_magnitude(x)
         lay = self._lay
         zs = lay.regressors(self.hist, x)
         lam = self.config.forgetting
@@ -365,7 +377,10 @@ class RfsColoured(_ColouredBase):
             W2 = lam * lam * W2 + 1.0
             count += 1
             if st.started:
-                self._step(st, S, W, lam * W_prev, z)
+                try:
+                    self._step(st, S, W, lam * W_prev, z)
+                except np.linalg.LinAlgError:  # keep theta, sigma_u, alpha of k-1
+                    st.counters[3] += 1
             elif count >= self.min_regressors:
                 self._start(st, S, W)
         self.S, self.W, self.W2, self.count = S, W, W2, count
@@ -379,7 +394,7 @@ class RfsColoured(_ColouredBase):
         nt = lay.n_theta
         bl = cc.blocks(S, W, lay)
         A = bl.Sdp[:nt]
-        if np.linalg.cond(A) > 1e10:
+        if not cc.well_conditioned(A, 1e10):
             return
         smax = cc.sigma_max(bl)
         if smax is None or smax <= 0.0:
@@ -423,7 +438,8 @@ class RfsColoured(_ColouredBase):
             st.P = (st.P - np.outer(L, phi @ st.P)) * (W / c)
         else:
             st.counters[2] += 1
-            st.P = np.linalg.inv(bl.Sdp[:nt]) if np.linalg.cond(bl.Sdp[:nt]) < 1e12 else st.P
+            if cc.well_conditioned(bl.Sdp[:nt], 1e12):
+                st.P = np.linalg.inv(bl.Sdp[:nt])
             st.theta_iv = st.P @ bl.xi[:nt]
         # ---- bias compensation (eq. 55)
         theta_prev = st.theta
@@ -502,6 +518,7 @@ class RfsColoured(_ColouredBase):
             "sigma_newton_fallbacks": int(self.counters[0]),
             "alpha_projections": int(self.counters[1]),
             "riv_resets": int(self.counters[2]),
+            "skipped_steps": int(self.counters[3]),
         }
         if rho[0] <= 0.0:
             flags.append("rho_y0_not_positive")

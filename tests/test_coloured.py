@@ -235,3 +235,49 @@ def test_recursive_white_input_not_identifiable():
     assert out["ready"] is True and out["identifiable"] is False
     assert out["theta"] is None and out["sigma_u"] is None
     assert out["theta_iv"] is not None   # the uncompensated IV is still served
+
+
+def test_huge_rows_are_rejected_without_state_change():
+    for kind in ("frisch-coloured", "rfs-coloured"):
+        est = estimators.create(kind, **CFG)
+        est.update(coloured_rows(50, np.random.default_rng(9)))
+        before = est.estimate()
+        with pytest.raises(estimators.RowsError) as info:
+            est.update(np.array([[1e120, 0.0], [0.0, 1.0]]))
+        assert info.value.code == "degenerate"
+        assert est.estimate() == before
+
+
+@pytest.mark.parametrize("case", ["independent", "u_constant", "y_zero", "tiny", "large"])
+def test_pathological_streams_stay_finite(case):
+    """Data outside the model never raise and never serve non-finite numbers."""
+    rng = np.random.default_rng(31)
+    rows = {
+        "independent": rng.standard_normal((600, 2)),
+        "u_constant": np.column_stack([np.ones(600), rng.standard_normal(600)]),
+        "y_zero": np.column_stack([rng.standard_normal(600), np.zeros(600)]),
+        "tiny": 1e-8 * coloured_rows(600, rng),
+        "large": 1e8 * coloured_rows(600, rng),
+    }[case]
+    for kind in ("frisch-coloured", "rfs-coloured"):
+        est = estimators.create(kind, **CFG)
+        est.update(rows)
+        out = est.estimate()
+        assert not [f for f in out.get("flags", []) if f.startswith("non_finite")], out
+        if out["identifiable"]:
+            assert out["ready"] and out["theta"] is not None
+
+
+@pytest.mark.parametrize("kind", ["frisch-coloured", "rfs-coloured"])
+def test_units_change_transforms_the_estimate(kind):
+    """u -> 1e-3 u, y -> 1e4 y: a unchanged, b x 1e7, sigma_u x 1e-6, rho_y x 1e8."""
+    rows = coloured_rows(1500, np.random.default_rng(17))
+    ref = estimators.create(kind, **CFG)
+    ref.update(rows)
+    scaled = estimators.create(kind, **CFG)
+    scaled.update(rows * np.array([1e-3, 1e4]))
+    a, b = ref.estimate(), scaled.estimate()
+    assert a["identifiable"] and b["identifiable"]
+    np.testing.assert_allclose(b["theta"], np.array(a["theta"]) * [1.0, 1e7], rtol=1e-7)
+    assert math.isclose(b["sigma_u"], a["sigma_u"] * 1e-6, rel_tol=1e-7)
+    np.testing.assert_allclose(b["rho_y"], np.array(a["rho_y"]) * 1e8, rtol=1e-6)
