@@ -270,40 +270,45 @@ def frisch_set(cov: np.ndarray, normalize: int) -> FrischSet:
     n = cov.shape[0]
     if cov.shape != (n, n) or not 0 <= normalize < n:
         raise ValueError(f"need an (n, n) matrix and 0 <= normalize < n, got {cov.shape}")
-    free = free_indices(n, normalize)
     nothing = FrischSet(ok=False, bounded=False, vertices=np.zeros((n, n - 1)),
                         lower=np.zeros(n - 1), upper=np.zeros(n - 1), max_noise=np.zeros(n),
                         simplex_volume=0.0, box_volume=0.0, maxcor_one=False,
                         maxcor_margin=-1.0)
-    if not np.isfinite(cov).all():
+    if not np.isfinite(cov).all():           # cholesky does not raise on NaN
         return nothing
     try:
         chol = np.linalg.cholesky(cov)
     except np.linalg.LinAlgError:
         return nothing
-    if not _pivots_ok(chol, cov):
-        return nothing
-    p = np.linalg.inv(cov)
-    p = 0.5 * (p + p.T)
-    diag_p = np.diagonal(p)
-    if not (np.isfinite(p).all() and (diag_p > 0).all()):
-        return nothing
-    pivot = p[:, normalize]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        vertices = p[:, free] / pivot[:, None]
-        log_vol = (-math.lgamma(n) - 2.0 * float(np.log(np.diagonal(chol)).sum())
-                   - float(np.log(np.abs(pivot)).sum()))
+    diag_l = np.diagonal(chol)
+    diag_c = np.diagonal(cov)
+    with np.errstate(all="ignore"):
+        if not (diag_l * diag_l > MIN_PIVOT * diag_c).all():
+            return nothing
+        p = np.linalg.inv(cov)
+        p = 0.5 * (p + p.T)
+        diag_p = np.diagonal(p)
+        if not (np.isfinite(p).all() and (diag_p > 0).all()):
+            return nothing
+        pivot = p[:, normalize]
+        vertices = np.delete(p, normalize, axis=1) / pivot[:, None]
+        log_vol = float(-math.lgamma(n) - 2.0 * np.log(diag_l).sum()
+                        - np.log(np.abs(pivot)).sum())
         vol = math.exp(log_vol) if log_vol < 700.0 else math.inf
-    maxcor, margin = kalman_test(p)
-    bounded = bool(np.isfinite(vertices).all()) and math.isfinite(vol)
-    if not bounded:
-        vertices = np.zeros((n, n - 1))
-        vol = 0.0
-    lower, upper = vertices.min(axis=0), vertices.max(axis=0)
+        s = np.sign(p[0])
+        d = np.sqrt(diag_p)
+        margin = float((p * np.outer(s, s) / np.outer(d, d)).min())
+        bounded = bool(np.isfinite(vertices).all()) and math.isfinite(vol)
+        if not bounded:
+            vertices = np.zeros((n, n - 1))
+            vol = 0.0
+        lower, upper = vertices.min(axis=0), vertices.max(axis=0)
+        box = float(np.prod(np.maximum(upper - lower, 0.0)))
+    if not math.isfinite(margin):
+        margin = -1.0
     return FrischSet(ok=True, bounded=bounded, vertices=vertices, lower=lower, upper=upper,
-                     max_noise=1.0 / diag_p, simplex_volume=vol,
-                     box_volume=float(box_volume(lower, upper)), maxcor_one=bool(maxcor),
-                     maxcor_margin=float(margin))
+                     max_noise=1.0 / diag_p, simplex_volume=vol, box_volume=box,
+                     maxcor_one=margin > 0.0, maxcor_margin=margin)
 
 
 # ------------------------------------------------------------------ reference
