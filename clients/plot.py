@@ -65,7 +65,7 @@ def choose_view(series: Sequence[Series]) -> str:
 
 def draw(fig: Any, bodies: Sequence[dict[str, Any]], *, view: str = "auto", truth: Any = None,
          dims: tuple[int, int] = (0, 1), keys: Sequence[str] | None = None,
-         title: str | None = None) -> str:
+         title: str | None = None, logx: bool = False) -> str:
     """Draw ``bodies`` on ``fig``; returns the view used."""
     from . import plot_curve, plot_dynamic, plot_static
 
@@ -75,13 +75,13 @@ def draw(fig: Any, bodies: Sequence[dict[str, Any]], *, view: str = "auto", trut
     if view == "simplex":
         plot_static.draw_simplex(fig, series, truth=truth, dims=dims, title=title)
     elif view == "bounds":
-        plot_static.draw_bounds(fig, series, truth=truth, title=title)
+        plot_static.draw_bounds(fig, series, truth=truth, title=title, logx=logx)
     elif view == "volumes":
-        plot_static.draw_volumes(fig, series, title=title)
+        plot_static.draw_volumes(fig, series, title=title, logx=logx)
     elif view == "curve":
         plot_curve.draw_curve(fig, series, truth=truth, title=title)
     elif view == "series":
-        plot_dynamic.draw_series(fig, series, truth=truth, keys=keys, title=title)
+        plot_dynamic.draw_series(fig, series, truth=truth, keys=keys, title=title, logx=logx)
     elif view == "current":
         plot_dynamic.draw_current(fig, series, truth=truth, keys=keys, title=title)
     else:
@@ -93,10 +93,11 @@ def render_png(bodies: Sequence[dict[str, Any]], out: str | Path | IO[bytes], *,
                view: str = "auto", truth: Any = None,
                size: tuple[int, int] = DEFAULT_SIZE, dpi: float = DEFAULT_DPI,
                dims: tuple[int, int] = (0, 1), keys: Sequence[str] | None = None,
-               title: str | None = None) -> str:
+               title: str | None = None, logx: bool = False) -> str:
     """Write a PNG of exactly ``size`` pixels; returns the view used."""
     fig = new_figure(size, dpi)
-    used = draw(fig, bodies, view=view, truth=truth, dims=dims, keys=keys, title=title)
+    used = draw(fig, bodies, view=view, truth=truth, dims=dims, keys=keys, title=title,
+                logx=logx)
     save(fig, out, dpi)
     return used
 
@@ -140,11 +141,19 @@ def cmd_plot(args: argparse.Namespace) -> int:
             configs = c.config(args.keyexpr)
         except Exception:
             configs = {}
-    bodies = [{**body, "config": (configs.get(name) or {}).get("config", {})}
+    totals = set(args.total or [])
+    missing = totals - set(got)
+    if missing:
+        print(f"frisch: --total {', '.join(sorted(missing))}: not among the sessions matching "
+              f"{args.keyexpr!r}", file=sys.stderr)
+        return 1
+    bodies = [{**body, "config": (configs.get(name) or {}).get("config", {}),
+               **({"role": "total"} if name in totals else {})}
               for name, body in got.items()]
     try:
         view = render_png(bodies, args.out, view=args.view, truth=truth, size=size,
-                          dpi=args.dpi, dims=dims, keys=keys, title=args.title)
+                          dpi=args.dpi, dims=dims, keys=keys, title=args.title,
+                          logx=args.logx)
     except PlotUnavailable as exc:
         print(f"frisch: {exc}", file=sys.stderr)
         return 3
@@ -184,6 +193,11 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
     s.add_argument("--keys", metavar="K1,K2",
                    help="series/current views: estimate keys to draw (default: main key and "
                         "noise variances)")
+    s.add_argument("--total", action="append", metavar="NAME",
+                   help="simplex view: draw session NAME as the total simplex (e.g. a bbrf "
+                        "session whose single window holds all rows); repeatable")
+    s.add_argument("--logx", action="store_true",
+                   help="bounds/volumes/series views: logarithmic x axis")
     s.add_argument("--title", help="figure title")
     s.set_defaults(func=cmd_plot)
 

@@ -7,6 +7,8 @@ daemon work without the ``plot`` extra; :func:`require_matplotlib` raises
 A *session body* is what ``Client.get(keyexpr, history=N)`` returns per name:
 ``{"name", "kind", "estimate", ["history": [{"time", "estimate"}, ...]],
 ["config"]}``. :class:`Series` turns one into arrays against an x axis.
+Client-side, a body may also carry ``"role": "total"``: draw this session as
+the total simplex (see :mod:`clients.plot_static`).
 """
 
 from __future__ import annotations
@@ -115,6 +117,7 @@ class Series:
     x: np.ndarray
     xlabel: str
     config: dict[str, Any]
+    role: str = ""
 
     def by_samples(self) -> Series:
         """The same estimates against the sample count (to share an axis with others)."""
@@ -160,7 +163,8 @@ def series_of(body: dict[str, Any]) -> Series:
         x = np.array([float(_samples(e)) for e in ests])
         xlabel = "samples"
     return Series(name=str(body.get("name", "")), kind=str(body.get("kind", "")),
-                  estimates=ests, x=x, xlabel=xlabel, config=dict(body.get("config") or {}))
+                  estimates=ests, x=x, xlabel=xlabel, config=dict(body.get("config") or {}),
+                  role=str(body.get("role") or ""))
 
 
 def _samples(est: dict[str, Any]) -> int:
@@ -169,7 +173,8 @@ def _samples(est: dict[str, Any]) -> int:
 
 
 # ------------------------------------------------------------------ truth
-def truth_for(truth: Any, key: str, d: int, series: Series | None = None) -> np.ndarray | None:
+def truth_for(truth: Any, key: str, d: int,
+              series: Series | Sequence[Series] | None = None) -> np.ndarray | None:
     """The true value of ``key`` (d components) from ``--truth``, or None.
 
     ``truth`` is a list (the main parameter vector; extra entries are the noise
@@ -186,7 +191,8 @@ def truth_for(truth: Any, key: str, d: int, series: Series | None = None) -> np.
         return None
     arr = arr.reshape(-1)
     if key in NOISE_KEYS:
-        present = [k for k in NOISE_KEYS if series is not None and series.has(k)]
+        group = [series] if isinstance(series, Series) else list(series or [])
+        present = [k for k in NOISE_KEYS if any(s.has(k) for s in group)]
         n_main = arr.size - len(present)
         if key in present and n_main >= 0:
             i = n_main + present.index(key)
@@ -195,6 +201,13 @@ def truth_for(truth: Any, key: str, d: int, series: Series | None = None) -> np.
     if arr.size >= d:
         return arr[:d]
     return None
+
+
+def log_axis(ax: Any, series: Sequence[Series]) -> None:
+    """Log-scale the x axis (iterations spanning decades, as in BBRF Fig. 3-4)."""
+    lo = min((float(np.nanmin(s.x[s.x > 0])) for s in series if (s.x > 0).any()), default=1.0)
+    ax.set_xscale("log")
+    ax.set_xlim(left=lo)
 
 
 def common_axis(series: Sequence[Series]) -> list[Series]:

@@ -62,15 +62,41 @@ def _true_point(truth: Any) -> tuple[float, float] | None:
 
 def draw_curve(fig: Any, series: Sequence[Series], *, truth: Any = None,
                title: str | None = None) -> None:
+    """Every session's curve and chosen point; a zoom on P* beside it when P* is given."""
     with_curve = [s for s in series if curve_of(s.latest) is not None]
     if not with_curve:
         raise PlotError("no admissible curve in these estimates (key 'curve'; "
                         "does the session's config ask for curve points?)")
-    ax = fig.add_subplot(1, 1, 1)
-    multi = len(with_curve) > 1
-    for si, s in enumerate(with_curve):
+    p_star = _true_point(truth)
+    zoom = p_star is not None and p_star[0] > 0 and p_star[1] > 0
+    axes = fig.subplots(1, 2, width_ratios=[3, 2]) if zoom else [fig.add_subplot(1, 1, 1)]
+    for ax in axes:
+        _draw_curves(ax, with_curve, p_star)
+        ax.set_xlabel("output noise variance σ̃²_y")
+        ax.grid(True, alpha=0.3)
+    axes[0].set_xlim(left=0)
+    axes[0].set_ylim(bottom=0)
+    axes[0].set_ylabel("input noise variance σ̃²_u")
+    if zoom:
+        axes[1].set_xlim(0, 2 * p_star[0])
+        axes[1].set_ylim(0, 2 * p_star[1])
+        axes[1].set_title("near P*", fontsize="medium")
+        from matplotlib.patches import Rectangle  # loaded with the figure
+
+        axes[0].add_patch(Rectangle((0, 0), 2 * p_star[0], 2 * p_star[1], fill=False,
+                                    edgecolor="grey", ls="--", lw=1.0))
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=min(3, len(labels)),
+               fontsize="small")
+    axes[0].set_title(title or "Admissible curve S(Σ) in the noise plane")
+
+
+def _draw_curves(ax: Any, series: Sequence[Series], p_star: tuple[float, float] | None) -> None:
+    multi = len(series) > 1
+    same_kind = len({s.kind for s in series}) == 1
+    for si, s in enumerate(series):
         col = colour(si)
-        old = [e for e in s.estimates[:-1] if curve_of(e) is not None]
+        old = [] if multi else [e for e in s.estimates[:-1] if curve_of(e) is not None]
         step = max(1, len(old) // MAX_OLD_CURVES)
         picked = old[::-1][::step][:MAX_OLD_CURVES][::-1]
         for k, e in enumerate(picked):
@@ -79,21 +105,15 @@ def draw_curve(fig: Any, series: Sequence[Series], *, truth: Any = None,
                     label=f"earlier curves ({len(picked)})" if k == 0 and si == 0 else None)
         sy, su = curve_of(s.latest)
         samples = s.latest.get("samples")
-        ax.plot(sy, su, color=col, lw=2.0,
-                label=f"S(Σ) {label_of(s, multi)}, {samples} samples")
+        order = s.config.get("na")
+        sym = f"S(Σ_{order})" if isinstance(order, int) else "S(Σ)"
+        who = (s.name if same_kind else label_of(s, True)) if multi else s.kind
+        ax.plot(sy, su, color=col, lw=2.0, label=f"{sym} {who}, {samples} samples")
         pt = chosen_point(s.latest)
         if pt is not None:
             crit = s.latest.get("criterion") or s.config.get("criterion") or "criterion"
             ax.plot(*pt, "o", color=col, ms=8, mec="black", zorder=5,
-                    label=f"chosen point ({crit})" if not multi else None)
-    p_star = _true_point(truth)
+                    label=f"chosen point ({crit})" if si == 0 else None)
     if p_star is not None:
         ax.plot(*p_star, "*", color="#d62728", ms=14, mec="black", zorder=6,
                 label="true noise variances P*")
-    ax.set_xlim(left=0)
-    ax.set_ylim(bottom=0)
-    ax.set_xlabel("output noise variance σ̃²_y")
-    ax.set_ylabel("input noise variance σ̃²_u")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
-    ax.set_title(title or "Admissible curve S(Σ) in the noise plane")

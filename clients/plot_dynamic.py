@@ -29,6 +29,7 @@ from .plot_common import (
     colour,
     is_number,
     label_of,
+    log_axis,
     param_labels,
     truth_for,
 )
@@ -87,7 +88,8 @@ def _grid(n: int) -> tuple[int, int]:
 
 
 def draw_series(fig: Any, series: Sequence[Series], *, truth: Any = None,
-                keys: Sequence[str] | None = None, title: str | None = None) -> None:
+                keys: Sequence[str] | None = None, title: str | None = None,
+                logx: bool = False) -> None:
     """One panel per estimated quantity; every session overlaid on each panel."""
     panels = series_keys(series, keys)
     rows, cols = _grid(len(panels))
@@ -109,21 +111,54 @@ def draw_series(fig: Any, series: Sequence[Series], *, truth: Any = None,
             style = "-" if len(s.x) > 1 else "o"
             ax.plot(s.x, y[:, comp], style, color=colour(si), lw=1.3, ms=4,
                     label=label_of(s, multi))
-        t = truth_for(truth, key, d, series[0])
+        t = truth_for(truth, key, d, series)
         if t is not None and comp < t.size:
             ax.axhline(t[comp], color="black", ls="--", lw=1.0, label="true value")
         ref = next(s for s in series if s.has(key))
         ax.set_title(param_labels(key, d, ref.config, ref.latest)[comp], fontsize="medium")
         ax.grid(True, alpha=0.3)
+        _robust_ylim(ax, series, key, comp, t)
     for ax in axes[len(panels):]:
         ax.set_visible(False)
     for idx in range(len(panels)):
         if idx + cols >= len(panels):     # the lowest visible panel of its column
             axes[idx].set_xlabel(series[0].xlabel)
             axes[idx].xaxis.set_tick_params(labelbottom=True)
-    axes[0].legend(loc="best", fontsize="small")
+    if logx:
+        log_axis(axes[0], series)
+    if multi:       # below the panels, where it hides no curve
+        seen: dict[str, Any] = {}
+        for ax in axes[:len(panels)]:
+            for handle, label in zip(*ax.get_legend_handles_labels(), strict=True):
+                seen.setdefault(label, handle)
+        fig.legend(list(seen.values()), list(seen), loc="outside lower center",
+                   ncol=min(3, len(seen)), fontsize="small")
+    else:
+        axes[0].legend(loc="best", fontsize="small")
     names = ", ".join(sorted({s.kind for s in series}))
     fig.suptitle(title or f"Estimates over time ({names})")
+
+
+def _robust_ylim(ax: Any, series: Sequence[Series], key: str, comp: int,
+                 truth: np.ndarray | None) -> None:
+    """Clip start-up transients (RLS with a large P0, a first guess far off).
+
+    The panel shows the 2-98 % range of every value drawn plus the truth, padded;
+    left alone when nothing would be clipped.
+    """
+    vals = [s.values(key)[:, comp] for s in series
+            if s.has(key) and s.values(key).shape[1] > comp]
+    allv = np.concatenate(vals) if vals else np.array([])
+    allv = allv[np.isfinite(allv)]
+    if allv.size < 10:
+        return
+    lo, hi = np.percentile(allv, [2, 98])
+    if truth is not None and comp < truth.size:
+        lo, hi = min(lo, truth[comp]), max(hi, truth[comp])
+    if allv.min() >= lo and allv.max() <= hi:
+        return
+    pad = 0.15 * (hi - lo) if hi > lo else max(abs(hi), 1.0) * 0.1
+    ax.set_ylim(lo - pad, hi + pad)
 
 
 def draw_current(fig: Any, series: Sequence[Series], *, truth: Any = None,
@@ -143,7 +178,7 @@ def draw_current(fig: Any, series: Sequence[Series], *, truth: Any = None,
     for key, comp in panels:
         d = max(s.values(key).shape[1] for s in series if s.has(key))
         labels.append(param_labels(key, d, series[0].config, series[0].latest)[comp])
-        t = truth_for(truth, key, d, series[0])
+        t = truth_for(truth, key, d, series)
         if t is not None and comp < t.size:
             k = len(labels) - 1
             ax.plot([k - 0.45, k + 0.45], [t[comp]] * 2, color="black", ls="--", lw=1.2,

@@ -18,7 +18,16 @@ from typing import Any
 
 import numpy as np
 
-from .plot_common import PlotError, Series, as_array, colour, label_of, param_labels, truth_for
+from .plot_common import (
+    PlotError,
+    Series,
+    as_array,
+    colour,
+    label_of,
+    log_axis,
+    param_labels,
+    truth_for,
+)
 
 BOX_BLUE = "#08306b"       # solution box (paper: dark blue)
 SIMPLEX_BLUE = "#9ecae1"   # total simplex (paper: light blue)
@@ -28,8 +37,13 @@ MAX_WINDOW_SIMPLICES = 40
 
 
 def is_windowed(s: Series) -> bool:
-    """A recursive (BBRF-like) session: its vertices are one window's simplex."""
-    return s.has("windows")
+    """A recursive (BBRF-like) session: its vertices are one window's simplex.
+
+    A body marked ``"role": "total"`` is not: its simplex is drawn as the total
+    simplex (e.g. a ``bbrf`` session whose single window of m = all rows holds
+    every sample with the known noise added, as BBRF Sec. IV computes it).
+    """
+    return s.has("windows") and s.role != "total"
 
 
 def hull(points: np.ndarray) -> np.ndarray:
@@ -129,7 +143,7 @@ def draw_simplex(fig: Any, series: Sequence[Series], *, truth: Any = None,
                 ax.add_patch(_rect(fig, lo, up, i, j, face="none", alpha=1.0,
                                    label=f"{tag}bounding box", edge="#3182bd", ls="--"))
         c = as_array(est.get("center"))
-        if c is not None and c.shape == (d,):
+        if c is not None and c.shape == (d,) and s.role != "total":
             ax.plot(c[i], c[j], "X", color="white", mec="black", ms=8, mew=1.0, zorder=4,
                     label=f"{tag}centre" if not multi or si == 0 else None)
     t = truth_for(truth, "center", d)
@@ -203,9 +217,10 @@ def _draw_intervals(ax: Any, series: Sequence[Series], truth: Any) -> None:
 
 
 def draw_bounds(fig: Any, series: Sequence[Series], *, truth: Any = None,
-                title: str | None = None, max_panels: int = 6) -> None:
+                title: str | None = None, max_panels: int = 6, logx: bool = False) -> None:
     """Lower/upper solution bounds of each parameter against the iteration."""
-    with_bounds = [s for s in series if s.has("lower") and s.has("upper")]
+    with_bounds = [s for s in series if s.has("lower") and s.has("upper")
+                   and s.role != "total"]
     if not with_bounds:
         raise PlotError("no lower/upper bounds in these estimates")
     d = with_bounds[0].values("lower").shape[1]
@@ -236,11 +251,14 @@ def draw_bounds(fig: Any, series: Sequence[Series], *, truth: Any = None,
         if p == 0:
             ax.legend(loc="best", fontsize="small", ncol=2)
     axes[-1].set_xlabel(with_bounds[0].xlabel)
+    if logx:
+        log_axis(axes[-1], with_bounds)
     more = f" (first {shown} of {d})" if shown < d else ""
     axes[0].set_title(title or f"Solution bounds{more}")
 
 
-def draw_volumes(fig: Any, series: Sequence[Series], *, title: str | None = None) -> None:
+def draw_volumes(fig: Any, series: Sequence[Series], *, title: str | None = None,
+                 logx: bool = False) -> None:
     """Measures of the solution box, the window simplices and the total simplex."""
     ax = fig.add_subplot(1, 1, 1)
     drew = False
@@ -282,6 +300,8 @@ def draw_volumes(fig: Any, series: Sequence[Series], *, title: str | None = None
         raise PlotError("no box_volume / simplex_volume in these estimates")
     ax.set_yscale("log")
     ax.set_xlabel((windowed or list(series))[0].xlabel)
+    if logx:
+        log_axis(ax, windowed or list(series))
     ax.set_ylabel("measure (volume)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="best", fontsize="small")

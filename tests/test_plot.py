@@ -30,8 +30,8 @@ PAPER_ALPHA = [1.5, 1.2]                  # BBRF paper Sec. IV
 RFS_TRUTH = [-1.5, 0.7, 1.0, 0.5, 4.0, 1.0]  # RFS paper eq. 51
 
 
-def body_for(kind: str, config: dict[str, Any] | None = None, n_rows: int = 400,
-             chunk: int = 100, seed: int = 3, history: bool = True) -> dict[str, Any]:
+def body_for(kind: str, config: dict[str, Any] | None = None, n_rows: int = 300,
+             chunk: int = 150, seed: int = 3, history: bool = True) -> dict[str, Any]:
     """A session body as ``Client.get(name, history=N)`` returns it (a fresh copy)."""
     body = copy.deepcopy(_body(kind, json.dumps(config), n_rows, chunk, seed))
     if not history:
@@ -254,9 +254,5 @@ def plot_figure(bodies: list[dict[str, Any]], **kw: Any) -> Any:
 
 
 def legend_texts(fig: Any) -> list[str]:
-    out = []
-    for ax in fig.axes:
-        leg = ax.get_legend()
-        if leg is not None:
-            out += [t.get_text() for t in leg.get_texts()]
-    return out
+    legends = [ax.get_legend() for ax in fig.axes] + list(fig.legends)
+    return [t.get_text() for leg in legends if leg is not None for t in leg.get_texts()]
