@@ -123,7 +123,7 @@ def _check_noise_cov(value: Any, n: int) -> tuple | None:
     raise ConfigError("noise_cov", f"must have length {n} or shape {n}x{n}, got {arr.shape}")
 
 
-def _noise_matrix(noise_cov: tuple | None, n: int) -> np.ndarray | None:
+def _noise_matrix(noise_cov: tuple | None) -> np.ndarray | None:
     if noise_cov is None:
         return None
     arr = np.asarray(noise_cov, dtype=np.float64)
@@ -548,7 +548,7 @@ class BBRF(Estimator):
     def _init_state(self) -> None:
         cfg = self.config
         n = cfg.n
-        self._noise = _noise_matrix(cfg.noise_cov, n)
+        self._noise = _noise_matrix(cfg.noise_cov)
         self._probs = np.concatenate([np.full(n - 1, cfg.coverage),
                                       np.full(n - 1, 1.0 - cfg.coverage)])
         self._buf = np.zeros((0, n))          # block: pending rows; sliding: last <= m rows
@@ -622,20 +622,25 @@ class BBRF(Estimator):
         self._ring_hi = arr("ring_hi", (-1, n - 1))
 
     # ---------------------------------------------------------------- windows
-    def _block_windows(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _window_state(self) -> dict[str, np.ndarray]:
+        return {"buf": self._buf, "s2": self._s2, "s1": self._s1, "shift": self._shift}
+
+    def _block_windows(self, win: dict[str, np.ndarray], x: np.ndarray
+                       ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Non-overlapping windows [BBRF eq. 9]: covariances and the rows left over."""
         m, n = self.config.m, self.config.n
-        buf = np.concatenate([self._buf, x]) if self._buf.shape[0] else x
+        buf = np.concatenate([win["buf"], x]) if win["buf"].shape[0] else x
         k = buf.shape[0] // m
-        rest = buf[k * m:].copy()
+        keep = {**win, "buf": buf[k * m:].copy()}
         if k == 0:
-            return np.zeros((0, n, n)), rest
+            return np.zeros((0, n, n)), keep
         w = buf[: k * m].reshape(k, m, n)
         if self.config.demean:
             w = w - w.mean(axis=1, keepdims=True)
-        return np.matmul(np.swapaxes(w, 1, 2), w) / m, rest
+        return np.matmul(np.swapaxes(w, 1, 2), w) / m, keep
 
-    def _sliding_windows(self, x: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    def _sliding_windows(self, win: dict[str, np.ndarray], t0: int, x: np.ndarray
+                         ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """One window per row, by rank-one add/remove of the window scatter.
 
         ``S(t) = S(t-1) + y_t y_t^T - y_{t-m} y_{t-m}^T`` (``y = x - shift``),
@@ -643,15 +648,15 @@ class BBRF(Estimator):
         bit-identical sums). Drift guard: whenever the global row index is a
         multiple of m the window scatter is recomputed exactly from its rows
         (and, with ``demean``, the shift reset to that window's mean so that
-        large offsets do not cancel). Amortised cost O(n^2) per row.
+        large offsets do not cancel). Amortised cost O(n^2) per row. ``t0`` is
+        the number of rows before ``x``.
         """
         cfg = self.config
         m, n, demean = cfg.m, cfg.n, cfg.demean
-        t0 = self.samples
-        buf = np.concatenate([self._buf, x]) if self._buf.shape[0] else x
-        off = t0 - self._buf.shape[0]          # buf[i] is global row off + i + 1 (1-based)
+        buf = np.concatenate([win["buf"], x]) if win["buf"].shape[0] else x
+        off = t0 - win["buf"].shape[0]         # buf[i] is global row off + i + 1 (1-based)
         t_first, t_last = max(m, t0 + 1), t0 + x.shape[0]
-        s2, s1, shift = self._s2, self._s1, self._shift
+        s2, s1, shift = win["s2"], win["s1"], win["shift"]
         s2_parts: list[np.ndarray] = []
         s1_parts: list[np.ndarray] = []
         t = t_first
@@ -690,23 +695,35 @@ class BBRF(Estimator):
         return big / m, keep
 
     # ----------------------------------------------------------------- update
+    #: At most this many floats of window covariances are stacked at once
+    #: (a sliding window per row at n = 100 would otherwise need 80 kB a row).
+    _STACK_FLOATS = 2_000_000
+
     def _update(self, x: np.ndarray) -> None:
         cfg = self.config
+        n = cfg.n
         _check_magnitude(x)
-        if cfg.window == "block":
-            covs, rest = self._block_windows(x)
-            keep = {"buf": rest}
-        else:
-            covs, keep = self._sliding_windows(x)
         tot = _moments_update(self._tot_w, self._tot_mean, self._tot_scatter, x, 1.0, cfg.demean)
         if not (np.isfinite(tot[1]).all() and np.isfinite(tot[2]).all()):
             raise RowsError("rows overflow the covariance", code="degenerate")
-        # ---- everything below is computed into locals, then committed
+        # ---- nothing below raises; computed into locals, then committed
+        win = self._window_state()
         gamma, mu = self._gamma, self._mu
         windows, rejected, degenerate = self._windows, self._rejected, self._degenerate
         last_cov, has_last = self._last_cov, self._has_last
         sketch, ring_lo, ring_hi = self._sketch, self._ring_lo, self._ring_hi
-        if covs.shape[0]:
+        per_chunk = max(1, self._STACK_FLOATS // (n * n))        # windows per chunk
+        if cfg.window == "block":
+            per_chunk *= cfg.m                                  # rows per chunk
+        t0 = self.samples
+        for start in range(0, x.shape[0], per_chunk):
+            part = x[start: start + per_chunk]
+            if cfg.window == "block":
+                covs, win = self._block_windows(win, part)
+            else:
+                covs, win = self._sliding_windows(win, t0 + start, part)
+            if not covs.shape[0]:
+                continue
             if self._noise is not None:
                 covs = covs + self._noise
             usable, maxcor, w_lo, w_hi = window_boxes(covs, cfg.normalize)
@@ -717,18 +734,18 @@ class BBRF(Estimator):
             windows += n_acc
             last_cov = covs[-1].copy()
             has_last = True
-            if n_acc:
-                lo = w_lo if n_acc == covs.shape[0] else w_lo[accepted]
-                hi = w_hi if n_acc == covs.shape[0] else w_hi[accepted]
-                gamma = np.maximum(gamma, lo.max(axis=0))
-                mu = np.minimum(mu, hi.min(axis=0))
-                if cfg.expiry:
-                    ring_lo = np.concatenate([ring_lo, lo])[-cfg.expiry:]
-                    ring_hi = np.concatenate([ring_hi, hi])[-cfg.expiry:]
-                elif cfg.intersection == "robust":
-                    sketch = _p2_feed(sketch, self._probs, np.hstack([lo, hi]))
-        for key, value in keep.items():
-            setattr(self, f"_{key}", value)
+            if not n_acc:
+                continue
+            lo = w_lo if n_acc == covs.shape[0] else w_lo[accepted]
+            hi = w_hi if n_acc == covs.shape[0] else w_hi[accepted]
+            gamma = np.maximum(gamma, lo.max(axis=0))
+            mu = np.minimum(mu, hi.min(axis=0))
+            if cfg.expiry:
+                ring_lo = np.concatenate([ring_lo, lo])[-cfg.expiry:]
+                ring_hi = np.concatenate([ring_hi, hi])[-cfg.expiry:]
+            elif cfg.intersection == "robust":
+                sketch = _p2_feed(sketch, self._probs, np.hstack([lo, hi]))
+        self._buf, self._s2, self._s1, self._shift = win["buf"], win["s2"], win["s1"], win["shift"]
         self._tot_w, self._tot_mean, self._tot_scatter = tot
         self._gamma, self._mu = gamma, mu
         self._windows, self._rejected, self._degenerate = windows, rejected, degenerate

@@ -104,7 +104,7 @@ def test_sliding_windows_equal_exact_window_covariances(demean, offset):
     got = []
     cuts = np.cumsum(rng.integers(1, 90, 200))
     for chunk in np.split(x, cuts[cuts < len(x)]):
-        covs, _ = est._sliding_windows(chunk)
+        covs, _ = est._sliding_windows(est._window_state(), est.samples, chunk)
         got.append(covs)
         est.update(chunk)
     got = np.concatenate(got)
@@ -384,3 +384,18 @@ def test_box_volume_helper_matches_estimate(rng):
     out = est.estimate()
     assert out["box_volume"] == pytest.approx(
         float(box_volume(np.array(out["lower"]), np.array(out["upper"]))), rel=1e-15)
+
+
+@pytest.mark.parametrize("window", ["block", "sliding"])
+def test_long_batches_are_processed_in_bounded_chunks(window):
+    """A batch is cut so that at most _STACK_FLOATS of window covariances are stacked."""
+    rng = np.random.default_rng(30)
+    cfg = {"n": 3, "m": 20, "window": window, "intersection": "robust"}
+    x = bbrf_paper_rows(20 * 250 + 3, rng)
+    whole = estimators.create("bbrf", **cfg)
+    whole.update(x)
+    small = estimators.create("bbrf", **cfg)
+    small._STACK_FLOATS = 9 * 7                    # 7 windows per chunk
+    small.update(x)
+    assert _close(small, whole)
+    assert small.estimate()["windows"] + small.estimate()["windows_rejected"] > 200
