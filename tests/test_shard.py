@@ -9,6 +9,7 @@ only its owner; a create for a name nobody owns is a clear ``not_owned`` error.
 from __future__ import annotations
 
 import json
+import time
 import urllib.request
 
 import numpy as np
@@ -64,7 +65,10 @@ def test_two_shards_share_the_key_space(tmp_path) -> None:
                                             log_path=tmp_path / f"{name}.log")
             for p in procs.values():
                 p.wait_ready(c)
-            assert c.alive() == ["shard-a", "shard-b"]
+            deadline = time.monotonic() + 10             # tokens follow the status queryable
+            while c.alive() != ["shard-a", "shard-b"]:
+                assert time.monotonic() < deadline, c.alive()
+                time.sleep(0.01)
 
             made = {}
             for name in ("plant-a/line-1", "plant-a/line-2", "plant-b/line-1"):
