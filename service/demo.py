@@ -20,7 +20,7 @@ from .daemon import Daemon
 
 # (session name, kind, config); kinds that are not registered are left out.
 DEMO_SESSIONS = (
-    ("demo/static/bbrf", "bbrf", {"n": 3, "m": 20, "noise_cov": [0.3, 0.3, 0.3]}),
+    ("demo/static/bbrf", "bbrf", {"n": 3, "m": 20, "noise_cov": [0.3, 0.3, 1.107]}),
     ("demo/static/frisch", "frisch", {"n": 3}),
     ("demo/dynamic/rfs", "rfs", {"na": 2, "nb": 2}),
     ("demo/dynamic/rls", "rls", {"na": 2, "nb": 2}),
