@@ -130,10 +130,20 @@ def feed_steps(c: Client, pubs: Publications, names: list[str], rows: np.ndarray
 
 
 def plot(*argv: str, ep: str) -> None:
-    print("  frisch plot " + " ".join(argv), flush=True)
+    """``frisch plot ARGV``, then the PNG reduced to a 256-colour palette (README size)."""
+    print("  frisch plot " + " ".join(repr(a) if " " in a else a for a in argv), flush=True)
     rc = cli.main(["plot", *argv, "--connect", ep])
     if rc != 0:
         raise SystemExit(f"frisch plot failed with {rc}")
+    shrink(Path(argv[argv.index("--out") + 1]))
+
+
+def shrink(path: Path) -> None:
+    from PIL import Image  # a matplotlib dependency
+
+    with Image.open(path) as im:
+        small = im.convert("RGB").quantize(colors=256, method=Image.Quantize.FASTOCTREE)
+    small.save(path, optimize=True)
 
 
 # ------------------------------------------------------------------ figures
