@@ -354,3 +354,20 @@ def solve_blocks(blocks: Blocks, na: int, nb: int, m: int, criterion: str,
     sol["sigma_u_max"] = prob.sigma_u_max
     sol["sigma_y_max"] = prob.sigma_y_max
     return sol
+
+
+def yw_gradient(sbar: np.ndarray, szp: np.ndarray, theta: np.ndarray, sigma_y: float,
+                sigma_u: float, na: int, nb: int) -> float:
+    """``dJ/dsigma_u`` of the Yule-Walker criterion along ``S(Sigma)`` (RFS eq. 44-47).
+
+    Exact form with a linear solve (the offline counterpart of what
+    :mod:`estimators.dyn_rfs` tracks recursively). eq. 47c is taken with
+    ``abar = [1 a^T]^T``: ``d sigma_y/d sigma_u = -b^T b / (1 + a^T a)``.
+    """
+    a, b = theta[:na], theta[na:]
+    tb = np.r_[1.0, theta]
+    g = 2.0 * szp[:, 1:].T @ (szp @ tb)                                    # eq. 46
+    dsy = -float(b @ b) / (1.0 + float(a @ a))                             # eq. 47c
+    d = np.r_[np.full(na, sigma_y), np.full(nb, sigma_u)]
+    c = np.r_[dsy * a, b]                                                   # eq. 47a-b
+    return float(c @ np.linalg.solve(sbar[1:, 1:] - np.diag(d), g))        # eq. 44
