@@ -113,7 +113,8 @@ class Client:
                 raise FrischError("no_daemon", f"no daemon answered {channel} for {name!r}: "
                                                f"none is alive under {self.prefix}/")
             raise FrischError("not_owned", f"no daemon owns {name!r} ({len(alive)} alive: "
-                                           f"{', '.join(alive)}; see their --owns)")
+                                           f"{', '.join(alive)}; see their --owns), or access "
+                                           f"control refused this client's {channel}")
         return replies[0]
 
     def alive(self, timeout: float = 1.0) -> list[str]:
