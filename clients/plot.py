@@ -17,7 +17,9 @@ Views (``--view``, default ``auto``):
 
 ``auto`` picks ``curve`` when the estimate carries a curve, ``simplex`` when it
 carries vertices or bounds, else ``series`` (``current`` with fewer than two
-estimates). Plotting functions take plain bodies as returned by
+estimates); when that view finds nothing numeric (a session not ready yet) it
+draws a text panel with each session's summary instead (view ``status``).
+Plotting functions take plain bodies as returned by
 ``Client.get(keyexpr, history=N)``; matplotlib is imported lazily (Agg canvas).
 """
 
@@ -66,12 +68,25 @@ def choose_view(series: Sequence[Series]) -> str:
 def draw(fig: Any, bodies: Sequence[dict[str, Any]], *, view: str = "auto", truth: Any = None,
          dims: tuple[int, int] = (0, 1), keys: Sequence[str] | None = None,
          title: str | None = None, logx: bool = False) -> str:
-    """Draw ``bodies`` on ``fig``; returns the view used."""
-    from . import plot_curve, plot_dynamic, plot_static
-
+    """Draw ``bodies`` on ``fig``; returns the view used (``status``: a text panel)."""
     series = common_axis([series_of(b) for b in check_bodies(bodies)])
     if view == "auto":
-        view = choose_view(series)
+        try:
+            return _draw_view(fig, series, choose_view(series), truth=truth, dims=dims,
+                              keys=keys, title=title, logx=logx)
+        except PlotError as exc:            # nothing numeric yet: say why, in the picture
+            fig.clear()
+            _draw_status(fig, series, str(exc))
+            return "status"
+    return _draw_view(fig, series, view, truth=truth, dims=dims, keys=keys, title=title,
+                      logx=logx)
+
+
+def _draw_view(fig: Any, series: list[Series], view: str, *, truth: Any,
+               dims: tuple[int, int], keys: Sequence[str] | None, title: str | None,
+               logx: bool) -> str:
+    from . import plot_curve, plot_dynamic, plot_static
+
     if view == "simplex":
         plot_static.draw_simplex(fig, series, truth=truth, dims=dims, title=title)
     elif view == "bounds":
@@ -87,6 +102,17 @@ def draw(fig: Any, bodies: Sequence[dict[str, Any]], *, view: str = "auto", trut
     else:
         raise PlotError(f"unknown view {view!r} (known: {', '.join(VIEWS)})")
     return view
+
+
+def _draw_status(fig: Any, series: list[Series], why: str) -> None:
+    """A text panel: each session's one-line summary (not ready yet, reason)."""
+    from wire.summary import summary
+
+    ax = fig.add_subplot(1, 1, 1)
+    ax.axis("off")
+    lines = [f"{s.name} ({s.kind}): {summary(s.latest)}" for s in series]
+    ax.text(0.02, 0.98, "\n".join([*lines, "", f"nothing to draw yet: {why}"]),
+            va="top", ha="left", family="monospace", fontsize="small", wrap=True)
 
 
 def render_png(bodies: Sequence[dict[str, Any]], out: str | Path | IO[bytes], *,

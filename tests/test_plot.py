@@ -225,6 +225,17 @@ def test_history_and_current_estimate_are_merged() -> None:
     assert len(series_of(body).estimates) == 4      # the same estimate is not drawn twice
 
 
+def test_not_ready_session_gets_a_status_panel() -> None:
+    body = {"name": "w", "kind": "rfs", "estimate": {"kind": "rfs", "samples": 3,
+                                                   "ready": False, "theta": None,
+                                                   "reason": "waiting for 10 regressors"}}
+    data, view = render([body])
+    assert view == "status"
+    assert png_size(data) == SIZE and png_pixels(data)[..., :3].var() > 1e-4
+    with pytest.raises(PlotError):
+        render([body], view="series")             # an explicit view says what is missing
+
+
 def test_no_estimate_is_a_clear_error() -> None:
     with pytest.raises(PlotError):
         plot.render_png([], io.BytesIO())
