@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from .plot_common import (
+    NothingToDraw,
     PlotError,
     PlotUnavailable,
     Series,
@@ -74,7 +75,7 @@ def draw(fig: Any, bodies: Sequence[dict[str, Any]], *, view: str = "auto", trut
         try:
             return _draw_view(fig, series, choose_view(series), truth=truth, dims=dims,
                               keys=keys, title=title, logx=logx)
-        except PlotError as exc:            # nothing numeric yet: say why, in the picture
+        except NothingToDraw as exc:        # nothing numeric yet: say why, in the picture
             fig.clear()
             _draw_status(fig, series, str(exc))
             return "status"

@@ -39,7 +39,11 @@ class PlotUnavailable(RuntimeError):
 
 
 class PlotError(ValueError):
-    """The estimate has nothing the requested view can draw."""
+    """The sessions cannot be drawn as asked (bad option, or nothing to draw)."""
+
+
+class NothingToDraw(PlotError):
+    """The estimates hold nothing the view can draw (yet): not an option error."""
 
 
 def require_matplotlib() -> tuple[Any, Any]:

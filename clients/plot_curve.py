@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .plot_common import PlotError, Series, as_array, colour, label_of
+from .plot_common import NothingToDraw, Series, as_array, colour, label_of
 
 MAX_OLD_CURVES = 8
 
@@ -65,7 +65,7 @@ def draw_curve(fig: Any, series: Sequence[Series], *, truth: Any = None,
     """Every session's curve and chosen point; a zoom on P* beside it when P* is given."""
     with_curve = [s for s in series if curve_of(s.latest) is not None]
     if not with_curve:
-        raise PlotError("no admissible curve in these estimates (key 'curve'; "
+        raise NothingToDraw("no admissible curve in these estimates (key 'curve'; "
                         "does the session's config ask for curve points?)")
     p_star = _true_point(truth)
     zoom = p_star is not None and p_star[0] > 0 and p_star[1] > 0

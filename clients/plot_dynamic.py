@@ -23,7 +23,7 @@ from wire.summary import main_value
 
 from .plot_common import (
     NOISE_KEYS,
-    PlotError,
+    NothingToDraw,
     Series,
     as_array,
     colour,
@@ -61,7 +61,7 @@ def series_keys(series: Sequence[Series], keys: Sequence[str] | None = None
         d = max((s.values(key).shape[1] for s in series if s.has(key)), default=0)
         panels += [(key, c) for c in range(d)]
     if not panels:
-        raise PlotError("no numeric estimate to draw over time")
+        raise NothingToDraw("no numeric estimate to draw over time")
     return panels[:MAX_PANELS]
 
 

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from .plot_common import (
+    NothingToDraw,
     PlotError,
     Series,
     as_array,
@@ -90,7 +91,7 @@ def draw_simplex(fig: Any, series: Sequence[Series], *, truth: Any = None,
     """Simplices, boxes and centres of every session on one parameter plane."""
     d = _dimension(series)
     if d is None:
-        raise PlotError("no simplex or bounds in these estimates (vertices / lower, upper)")
+        raise NothingToDraw("no simplex or bounds in these estimates (vertices / lower, upper)")
     ax = fig.add_subplot(1, 1, 1)
     if d == 1:
         _draw_intervals(ax, series, truth)
@@ -222,7 +223,7 @@ def draw_bounds(fig: Any, series: Sequence[Series], *, truth: Any = None,
     with_bounds = [s for s in series if s.has("lower") and s.has("upper")
                    and s.role != "total"]
     if not with_bounds:
-        raise PlotError("no lower/upper bounds in these estimates")
+        raise NothingToDraw("no lower/upper bounds in these estimates")
     d = with_bounds[0].values("lower").shape[1]
     shown = min(d, max_panels)
     axes = fig.subplots(shown, 1, sharex=True, squeeze=False)[:, 0]
@@ -297,7 +298,7 @@ def draw_volumes(fig: Any, series: Sequence[Series], *, title: str | None = None
                         ls="--", lw=1.2, label=f"bounding-box volume {s.name}")
             drew = True
     if not drew:
-        raise PlotError("no box_volume / simplex_volume in these estimates")
+        raise NothingToDraw("no box_volume / simplex_volume in these estimates")
     ax.set_yscale("log")
     ax.set_xlabel((windowed or list(series))[0].xlabel)
     if logx:
