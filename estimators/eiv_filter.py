@@ -207,8 +207,17 @@ def steady_interpolation_variances(alpha: Any, beta: Any, sigma_u: float, sigma_
 
 
 # ------------------------------------------------------------------ filtering
+def _window_map(n: int) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """Indices into ``(x(t), y~, u~)``, signs and index grid giving the next window."""
+    idx = np.r_[1:n, 2 * n, n + 1:2 * n, 2 * n + 1]
+    sgn = np.ones(2 * n)
+    sgn[n - 1] = sgn[2 * n - 1] = -1.0
+    return idx, sgn, np.ix_(idx, idx)
+
+
 def _filter_step(xh: np.ndarray, p: np.ndarray, u: float, y: float, a: np.ndarray, b: float,
-                 s2: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float, float, float]:
+                 s2: np.ndarray, wmap: tuple[np.ndarray, np.ndarray, Any] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, float, float, float, float]:
     """One step of the finite-memory filter (eq. 30-35) in window coordinates.
 
     ``xh``, ``p``: window estimate ``[y^*(t-n+1..t), u^*(t-n+1..t)]`` and its error
@@ -229,17 +238,11 @@ def _filter_step(xh: np.ndarray, p: np.ndarray, u: float, y: float, a: np.ndarra
     z = np.concatenate([xh, [0.0, 0.0]]) + gain * eps
     c = c - np.outer(gain, ch)
     # new window: drop the oldest y^, u^; append y^ = y - y~, u^ = u - u~
-    sel = np.zeros((2 * n, q))
-    off = np.zeros(2 * n)
-    for i in range(n - 1):
-        sel[i, i + 1] = 1.0
-        sel[n + i, n + i + 1] = 1.0
-    sel[n - 1, 2 * n] = -1.0
-    sel[2 * n - 1, 2 * n + 1] = -1.0
-    off[n - 1] = y
-    off[2 * n - 1] = u
-    x_new = sel @ z + off
-    p_new = sel @ c @ sel.T
+    idx, sgn, grid = wmap if wmap is not None else _window_map(n)
+    x_new = sgn * z[idx]
+    x_new[n - 1] += y
+    x_new[2 * n - 1] += u
+    p_new = sgn[:, None] * c[grid] * sgn[None, :]
     p_new = 0.5 * (p_new + p_new.T)
     return x_new, p_new, eps, s, float(z[2 * n]), float(z[2 * n + 1])
 
@@ -302,6 +305,7 @@ class EIVFilter(Estimator):
         last = self._last.copy()
         st = dict(zip(_STATS, self._stats.tolist(), strict=True))
         recent = [tuple(r) for r in self._recent]
+        wmap = _window_map(n)
         t = self.samples
         for u, y in x:
             u, y = float(u), float(y)
@@ -312,7 +316,7 @@ class EIVFilter(Estimator):
                     cfg.sigma_y, cfg.sigma_u, cfg.sigma_yu, cfg.sigma_yu)
                 ry = ru = 0.0
             else:
-                xh, p, eps, s, ry, ru = _filter_step(xh, p, u, y, a, b, s2)
+                xh, p, eps, s, ry, ru = _filter_step(xh, p, u, y, a, b, s2, wmap)
                 nu = eps / math.sqrt(s)
                 st["nis_sum"] += nu * nu
                 if t > n:

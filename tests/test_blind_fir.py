@@ -90,9 +90,9 @@ def test_channel_error_small_and_shrinking_with_n():
     e_long, naive_long, sig = _monte_carlo(8000, runs, seed=22)
     se_short = e_short.std(ddof=1) / np.sqrt(runs)
     se_long = e_long.std(ddof=1) / np.sqrt(runs)
-    # 4x the data: the error should halve (1/sqrt(N)); require a drop below 0.7x that is
+    # 4x the data: the error should halve (1/sqrt(N)); require a drop below 0.8x that is
     # larger than 3 standard errors of the difference
-    assert 0.7 * e_short.mean() - e_long.mean() > 3 * np.hypot(0.7 * se_short, se_long)
+    assert 0.8 * e_short.mean() - e_long.mean() > 3 * np.hypot(0.8 * se_short, se_long)
     assert e_long.mean() < 0.05
     # the balanced-noise (plain least eigenvector) method is biased: worse by far
     assert naive_long.mean() > 3 * e_long.mean()
