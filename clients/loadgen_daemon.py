@@ -45,12 +45,12 @@ class SpawnedDaemon:
     """``frischd`` on ``tcp/127.0.0.1:<free port>``; ``stop()`` sends SIGTERM and waits."""
 
     def __init__(self, *, prefix: str, publish_interval: float | None,
-                 extra_args: list[str] | None = None) -> None:
+                 extra_args: list[str] | None = None, command: list[str] | None = None) -> None:
         self.port = free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.id = f"loadgen-{os.getpid()}-{self.port}"
         self.prefix = prefix
-        cmd = [*frischd_command(), "--id", self.id, "--listen", self.endpoint,
+        cmd = [*(command or frischd_command()), "--id", self.id, "--listen", self.endpoint,
                "--prefix", prefix, "--log-level", "warn"]
         if publish_interval is not None:
             cmd += ["--publish-interval", str(publish_interval)]

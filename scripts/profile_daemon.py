@@ -20,6 +20,7 @@ import collections
 import json
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -95,6 +96,8 @@ def main() -> int:
     p.add_argument("--rate", type=int, default=250, help="py-spy samples per second (250)")
     p.add_argument("--top", type=int, default=25)
     p.add_argument("--daemon-arg", action="append", default=[])
+    p.add_argument("--daemon-cmd", help="command line to run instead of frischd (a variant "
+                                        "under test), e.g. 'python my_frischd.py'")
     p.add_argument("--raw-out", help="keep py-spy's raw (collapsed) output here")
     p.add_argument("--native", action="store_true", help="include native frames (py-spy --native)")
     p.add_argument("loadgen", nargs=argparse.REMAINDER, help="-- then frisch loadgen arguments")
@@ -106,7 +109,8 @@ def main() -> int:
         print("py-spy not found: pip install py-spy", file=sys.stderr)
         return 2
     prefix = "frisch"
-    daemon = SpawnedDaemon(prefix=prefix, publish_interval=None, extra_args=args.daemon_arg)
+    daemon = SpawnedDaemon(prefix=prefix, publish_interval=None, extra_args=args.daemon_arg,
+                           command=shlex.split(args.daemon_cmd) if args.daemon_cmd else None)
     client = None
     lg = None
     raw = args.raw_out or tempfile.mktemp(prefix="pyspy-", suffix=".txt")
