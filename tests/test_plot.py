@@ -25,7 +25,7 @@ from clients import plot
 from clients.plot_common import PlotError, PlotUnavailable, parse_size, series_of, truth_for
 
 KINDS = sorted(estimators.kinds())
-SIZE = (640, 480)
+SIZE = (480, 360)
 PAPER_ALPHA = [1.5, 1.2]                  # BBRF paper Sec. IV
 RFS_TRUTH = [-1.5, 0.7, 1.0, 0.5, 4.0, 1.0]  # RFS paper eq. 51
 
