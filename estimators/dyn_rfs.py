@@ -15,6 +15,9 @@ d) eq. 43-48     steepest-descent step on ``sigma_u`` with step ``mu_u``, projec
 e) eq. 37-42     conjugate-gradient tracking of ``lambda_min(A_k) = sigma_y``,
                  projected into ``[0, sigma_y_max]`` (eq. 49b), with the accuracy
                  measure ``rho_k = ||r_k||^2`` and re-initialisation (Remark 4);
+                 the step along ``psi_{k-1}`` is eq. 41 (``cg_step = "paper"``) or
+                 the exact minimiser of the Rayleigh quotient on that line (``"exact"``,
+                 the default: it tracks about five times closer);
 f) eq. 34        bias compensation ``theta_k = theta_LS + P_k D_k theta_{k-1}``.
 
 How the inverses are avoided
@@ -34,10 +37,22 @@ How the inverses are avoided
   ``Sigma_phibar @ [x psi r]`` (n x 9) and one Gram matrix, from which every
   scalar of (39)-(41) follows; the new ``x, psi, r`` are one product with a
   9-column coefficient matrix.
-* The gradient (44) needs ``(Sigma_phi - D_{k-1})^-1 dJ/dtheta``. It is tracked
-  as ``w_k = P_k (g_k + D_{k-1} w_{k-1})``, one fixed-point step per sample of
-  ``(Sigma_phi - D) w = g`` -- the same iteration eq. 34 applies to ``theta``; it
-  contracts while ``Sigma_phi - D > 0``, i.e. inside the admissible set.
+* The gradient (44) is ``c^T (Sigma_phi - D_{k-1})^-1 dJ/dtheta`` with ``c =
+  [(d sigma_y/d sigma_u) a; b]`` (eq. 47). ``v = (Sigma_phi - D_{k-1})^-1 c`` (that
+  is ``d theta / d sigma_u`` along the curve) is tracked as ``v_k = P_k (c_k +
+  D_{k-1} v_{k-1})``, one fixed-point step per sample of ``(Sigma_phi - D) v = c``
+  -- the same iteration eq. 34 applies to ``theta``; it contracts while
+  ``Sigma_phi - D > 0``. Then ``h = Sigma_2 v`` gives ``dJ/dsigma_u = 2 h^T
+  (Sigma_zeta_phibar thetabar)`` (eq. 44, 46) and, for free, the Gauss-Newton
+  curvature ``J'' ~ 2 h^T h``. The step of eq. 43 is ``mu_k = mu_u / J''``
+  (``step_rule = "normalised"``, a time-varying step as eq. 43 allows, scale
+  free) or the paper's constant ``mu_k = mu_u`` (``"constant"``; 0.05 in the
+  paper's example, but too large for other systems, where it oscillates between
+  the bounds).
+* Limits: eq. 34 and the ``v`` iteration contract like ``rho(Sigma_phi^-1 D)``;
+  when ``Sigma_phi - D`` is nearly singular (high orders, near pole-zero
+  cancellation) they converge slowly and ``theta`` wanders even though
+  ``sigma_u`` and ``sigma_y`` are tracked well.
 * eq. 47c is used with ``abar = [1 a^T]^T``: ``d sigma_y / d sigma_u = -b^T b /
   abar^T abar`` (the derivative of ``lambda_min(A)`` along the curve; with
   ``a^T a`` as printed the slope would be wrong).
@@ -108,7 +123,9 @@ class RFSCore:
     def __init__(self, na: int, nb: int, n_zeta: int, lam: float, mu_u: float,
                  sigma_u0: float | None, n_init: int, p0: float, reinit_tol: float,
                  sigma_u_bound: float | None, sigma_y_bound: float | None,
-                 cg_step: str = "exact", cg_iterations: int = 1) -> None:
+                 cg_step: str = "exact", cg_iterations: int = 1,
+                 step_rule: str = "normalised") -> None:
+        self.normalised = step_rule == "normalised"
         self.na, self.nb, self.nz = na, nb, n_zeta
         self.exact_step = cg_step == "exact"
         self.cg_iterations = cg_iterations
@@ -209,8 +226,10 @@ class RFSCore:
             x2 = tb / np.linalg.norm(tb[:ny])
             sy0 = float(pts["sigma_y"][0])
             dprev = np.r_[np.full(na, sy0), np.full(nb, su)]
-            g = szp[:, 1:].T @ (szp @ tb)
-            wv = np.linalg.solve(s[1:, 1:] - np.diag(dprev), g)
+            th0 = pts["theta"][0]
+            cvec = np.r_[-(th0[na:] @ th0[na:]) / (1.0 + th0[:na] @ th0[:na]) * th0[:na],
+                         th0[na:]]
+            wv = np.linalg.solve(s[1:, 1:] - np.diag(dprev), cvec)
         except (Singular, np.linalg.LinAlgError):
             self.init_failures += 1
             return False
@@ -245,7 +264,9 @@ class RFSCore:
         c = self.c
         sbar = c[:n]
         szp = c[n:]
-        szp2t = c[n:, 1:].T
+        szp2 = c[n:, 1:]
+        cscale = np.ones(na + nb)
+        normalised = self.normalised
         P, th_ls, dvec = self.P, self.theta_ls, self.dvec
         su_bound, sy_bound, reinit_tol = self.su_bound, self.sy_bound, self.reinit_tol
         tb = self.tb
@@ -289,23 +310,29 @@ class RFSCore:
             # d) eq. 43-48 at thetabar_{k-1}, sigma_{k-1}, with Sigma^k
             e_zeta = szp @ tb
             self.cost = float(e_zeta @ e_zeta)                              # eq. 19
-            g = szp2t @ e_zeta                                              # eq. 46 / 2
-            wv = (P @ (g + dvec * self.wv)) * pscale
-            self.wv = wv
             th = theta.tolist()
-            wl = wv.tolist()
-            aa = bb = aw = bw = 0.0
+            aa = bb = 0.0
             for k in range(na):
                 aa += th[k] * th[k]
-                aw += th[k] * wl[k]
             for k in range(na, na + nb):
                 bb += th[k] * th[k]
-                bw += th[k] * wl[k]
             dsy = -bb / (1.0 + aa)                                          # eq. 47c
-            grad = 2.0 * (dsy * aw + bw)                                    # eq. 44, 47a-b
+            cscale[:na] = dsy
+            # v ~ (Sigma_phi - D_{k-1})^-1 [dsy a; b]: one fixed-point step (eq. 47a-b)
+            v = (P @ (theta * cscale + dvec * self.wv)) * pscale
+            self.wv = v
+            h = szp2 @ v                                     # d(Sigma_zeta_phibar thetabar)/d su
+            grad = 2.0 * float(e_zeta @ h)                   # eq. 44 with eq. 46
             self.grad = grad
+            if sigma_u is None:
+                step = mu
+                if normalised:
+                    curv = 2.0 * float(h @ h)                # Gauss-Newton curvature of J
+                    step = mu / curv if curv > TINY else 0.0
+                su = self.su - step * grad                                  # eq. 43, 48
+            else:
+                su = float(sigma_u[i])
             cap = min(float(self.sig[0]), su_bound) * (1.0 - MARGIN)
-            su = self.su - mu * grad if sigma_u is None else float(sigma_u[i])   # eq. 43
             if su < 0.0 or su > cap:                                        # eq. 49a
                 su = min(max(su, 0.0), max(cap, 0.0))
                 self.projections += 1

@@ -85,13 +85,14 @@ def arx_rows(n_rows: int, rng: np.random.Generator, *,
 def default_system(na: int, nb: int, m: int) -> dict[str, Any]:
     """The system ``simulate`` uses for given orders (eq. 51 when na = nb = 2, m = 1).
 
-    Other orders: ``A`` with real poles ``0.8 cos(pi (j + 1/2) / na)``, input
-    ``i`` with ``b = (-0.6)^i [1, 0.5, -0.3, 0.2, ...][:nb]`` (shifted), noise
-    variances 0.1 on every signal.
+    Other orders: ``A`` with distinct real poles evenly spaced from 0.8 down to
+    -0.7 (0.8 alone when na = 1), input ``i`` with ``b = (-0.6)^i`` times
+    ``[1, 0.5, -0.3, 0.2, -0.1, 0.05, 0.3, -0.2, 0.1, 0.1][:nb]`` rotated by ``i``,
+    noise variances 0.1 on every signal, unit-variance white inputs.
     """
     if (na, nb, m) == (2, 2, 1):
         return {"a": PAPER_A, "b": PAPER_B, "sigma_u": PAPER_SIGMA_U, "sigma_y": PAPER_SIGMA_Y}
-    poles = 0.8 * np.cos(np.pi * (np.arange(na) + 0.5) / na)
+    poles = np.linspace(0.8, -0.7, na) if na > 1 else np.array([0.8])
     a = tuple(np.poly(poles)[1:].tolist())
     base = [1.0, 0.5, -0.3, 0.2, -0.1, 0.05, 0.3, -0.2, 0.1, 0.1]
     b = [tuple(((-0.6) ** i * np.roll(np.resize(base, nb), i)).tolist()) for i in range(m)]
@@ -99,10 +100,11 @@ def default_system(na: int, nb: int, m: int) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------- configs
-def _check_orders(cfg: Any) -> None:
+def _check_orders(cfg: Any, inputs: bool = True) -> None:
     cfg.na = check_int("na", cfg.na, lo=1, hi=64)
     cfg.nb = check_int("nb", cfg.nb, lo=1, hi=cfg.na)   # A3: nb <= na
-    cfg.n_inputs = check_int("n_inputs", cfg.n_inputs, lo=1, hi=16)
+    if inputs:
+        cfg.n_inputs = check_int("n_inputs", cfg.n_inputs, lo=1, hi=16)
     cfg.forgetting = check_float("forgetting", cfg.forgetting, lo=0.0, hi=1.0, lo_open=True)
 
 
@@ -490,7 +492,12 @@ class RfsConfig(Config):
         default=1.0, metadata={"doc": "forgetting factor lambda, 0 < lambda <= 1 (eq. 24-26)"})
     mu_u: float = dataclasses.field(
         default=0.05, metadata={"doc": "step size mu^u of the sigma_u gradient step (eq. 43); "
-                                       "scales like 1/(signal variance): 0.05 in the paper"})
+                                       "with step_rule=normalised a fraction of the "
+                                       "Gauss-Newton step, with constant the paper's mu^u"})
+    step_rule: str = dataclasses.field(
+        default="normalised", metadata={"doc": "normalised: mu_k = mu_u / J'' (Gauss-Newton "
+                                               "curvature, scale free); constant: mu_k = mu_u "
+                                               "(the paper's choice, problem dependent)"})
     sigma_u0: float | None = dataclasses.field(
         default=None, metadata={"doc": "initial sigma_u; default: the offline Yule-Walker "
                                        "Frisch solution at initialisation"})
@@ -515,11 +522,10 @@ class RfsConfig(Config):
                                        "eq. 50b tracked from the data"})
 
     def validate(self) -> None:
-        self.n_inputs = 1
-        _check_orders(self)
-        del self.n_inputs
+        _check_orders(self, inputs=False)
         _check_zeta(self)
         self.mu_u = check_float("mu_u", self.mu_u, lo=0.0)
+        self.step_rule = check_choice("step_rule", self.step_rule, ("normalised", "constant"))
         if self.sigma_u0 is not None:
             self.sigma_u0 = check_float("sigma_u0", self.sigma_u0, lo=0.0)
         if self.n_init is None:
@@ -561,6 +567,7 @@ class RFS(Estimator):
         ({"sigma_y_bound": -2.0}, "sigma_y_bound"),
         ({"cg_step": "newton"}, "cg_step"),
         ({"cg_iterations": 0}, "cg_iterations"),
+        ({"step_rule": "adam"}, "step_rule"),
     ]
 
     @property
@@ -576,7 +583,7 @@ class RFS(Estimator):
         self.gsign = np.r_[sign, np.ones(zidx.size)]
         self.core = RFSCore(c.na, c.nb, c.n_zeta, c.forgetting, c.mu_u, c.sigma_u0, c.n_init,
                             c.p0, c.reinit_tol, c.sigma_u_bound, c.sigma_y_bound,
-                            c.cg_step, c.cg_iterations)
+                            c.cg_step, c.cg_iterations, c.step_rule)
         self.hist = np.zeros((0, 2))
 
     def regressors(self, x: np.ndarray) -> np.ndarray:

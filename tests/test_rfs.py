@@ -105,9 +105,11 @@ def test_rfs_converges_to_the_rafs_neighbourhood():
     runs, n = 6, 4000
     rng = np.random.default_rng(99)
     diff, exact = [], []
-    for _ in range(runs):
+    for run in range(runs):
         rows = arx_rows(n, rng)
-        rfs = estimators.create("rfs", na=2, nb=2)
+        # the last two runs with the paper's constant step mu_u = 0.05 (section 5)
+        cfg = {"step_rule": "constant", "mu_u": 0.05} if run >= runs - 2 else {}
+        rfs = estimators.create("rfs", na=2, nb=2, **cfg)
         for chunk in np.array_split(rows, 40):
             rfs.update(chunk)
             out = rfs.estimate()

@@ -1,0 +1,58 @@
+"""Per-sample cost of the dynamic kinds: ``rls``, ``rfs`` and ``rafs`` (RFS paper Remark 7).
+
+``rfs`` is timed against ``rafs`` (the offline Frisch scheme solved at every
+sample, RFS paper section 4.1) in the same run; ``ratio`` = rafs cost / rfs
+cost, so ``rfs/rafs = 1/ratio`` (the paper: about 1/2; the target: <= 0.1 at
+na = nb = 2). ``rls`` (eq. 36, the biased baseline) is timed against ``rfs``.
+The recursive kinds are fed 50 rows per update (the per-sample recursion is
+what is measured), ``rafs`` one row per update (one solve per sample).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+import estimators
+from estimators.dynamic import arx_rows, default_system
+
+from . import Case
+
+ORDERS = (1, 2, 4, 8)
+BATCH = 50
+
+
+def _feeder(kind: str, order: int, per_call: int, **cfg) -> Callable[[], int]:
+    rng = np.random.default_rng(order)
+    rows = arx_rows(20_000, rng, **default_system(order, order, 1))
+    est = estimators.create(kind, na=order, nb=order, **cfg)
+    est.update(rows[:1000])                      # past the initialisation
+    pos = [1000]
+
+    def run() -> int:
+        i = pos[0]
+        if i + per_call > len(rows):
+            i = 1000
+        est.update(rows[i:i + per_call])
+        pos[0] = i + per_call
+        return per_call
+
+    return run
+
+
+def cases(quick: bool) -> list[Case]:
+    out = []
+    for order in ORDERS[:2] if quick else ORDERS:
+        size = f"na=nb={order}"
+        out.append(Case(
+            kind="rfs", size=size, group="dynamic",
+            run=_feeder("rfs", order, BATCH),
+            baseline=_feeder("rafs", order, 1), baseline_name="rafs",
+            note="rfs/rafs = 1/ratio (paper: ~0.5; target <= 0.1 at na=nb=2)"))
+        out.append(Case(
+            kind="rls", size=size, group="dynamic",
+            run=_feeder("rls", order, BATCH),
+            baseline=_feeder("rfs", order, BATCH), baseline_name="rfs",
+            note="ratio = rfs cost / rls cost"))
+    return out
