@@ -26,7 +26,10 @@ INSTALL_HINT = ("plotting needs matplotlib, an optional extra: pip install 'fris
 
 # Noise-variance keys, in the order a truth vector lists them after the parameters
 # (RFS paper eq. 51: theta = [a1 a2 b1 b2 sigma_y sigma_u]).
-NOISE_KEYS = ("sigma_y", "sigma_u", "sigma_e", "sigma_w", "sigma_x", "lambda", "noise")
+NOISE_KEYS = ("sigma_y", "sigma_u", "sigma_e", "sigma_w", "sigma_x", "lambda", "noise",
+              "sigma_1", "sigma_2", "var_u", "var_y")
+# Keys drawn next to a main key (wire.summary.MAIN_KEYS) of the same family.
+COMPANION_KEYS = {"h1": ("h2",), "u_hat": ("y_hat",)}
 BODY_KEYS = ("name", "kind", "estimate", "history", "config")
 
 # A colour cycle that prints and reads well (tab10 without the greys).

@@ -22,6 +22,7 @@ import numpy as np
 from wire.summary import main_value
 
 from .plot_common import (
+    COMPANION_KEYS,
     NOISE_KEYS,
     NothingToDraw,
     Series,
@@ -49,8 +50,9 @@ def series_keys(series: Sequence[Series], keys: Sequence[str] | None = None
         chosen = []
         for s in series:
             main, _ = main_value(s.latest)
-            if main and main not in chosen:
-                chosen.append(main)
+            for key in (main, *COMPANION_KEYS.get(main, ())):
+                if key and key not in chosen and s.has(key):
+                    chosen.append(key)
         for key in NOISE_KEYS:
             if any(s.has(key) and _small(s.latest.get(key)) for s in series):
                 chosen.append(key)
