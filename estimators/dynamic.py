@@ -188,9 +188,11 @@ _ORDER_ERRORS: list[tuple[dict[str, Any], str]] = [
 
 
 # ------------------------------------------------------------------------ shared parts
-def _not_ready(reason: str, flags: list[str] | None = None, **extra: Any) -> dict[str, Any]:
-    out: dict[str, Any] = {"ready": False, "reason": reason, "theta": None,
-                           "sigma_y": None, "sigma_u": None}
+def _not_ready(reason: str, flags: list[str] | None = None,
+               keys: tuple[str, ...] = ("theta", "sigma_y", "sigma_u"), **extra: Any
+               ) -> dict[str, Any]:
+    out: dict[str, Any] = {"ready": False, "reason": reason}
+    out.update(dict.fromkeys(keys))
     out.update(extra)
     if flags:
         out["flags"] = flags
@@ -446,7 +448,7 @@ class RLS(Estimator):
         if self.core.count < p + 1:
             return _not_ready(f"needs at least {need} rows for na={c.na}, nb={c.nb}"
                               f" (one more regressor than parameters); has {self.samples}",
-                              regressors=int(self.core.count))
+                              keys=("theta",), regressors=int(self.core.count))
         s = self.core.summary()
         out: dict[str, Any] = {
             "ready": True,

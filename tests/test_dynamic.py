@@ -331,3 +331,24 @@ def test_miso_two_inputs():
     est = estimators.create("rls", na=2, nb=2, n_inputs=2)
     est.update(rows)
     assert abs(est.estimate()["theta"][0] - PAPER_A[0]) > 10 * se[0] * math.sqrt(runs)
+
+
+def test_frisch_dynamic_solves_once_per_sample_count(monkeypatch):
+    import estimators.dynamic as dyn
+
+    calls = []
+    real = dyn.solve_blocks
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(dyn, "solve_blocks", counting)
+    est = estimators.create("frisch-dynamic", na=2, nb=2)
+    est.update(arx_rows(300, np.random.default_rng(2)))
+    first = est.estimate()
+    assert est.estimate() == first and est.estimate() == first
+    assert len(calls) == 1
+    est.update(arx_rows(10, np.random.default_rng(3)))
+    est.estimate()
+    assert len(calls) == 2

@@ -9,47 +9,8 @@ import pytest
 import scipy.linalg
 
 import estimators
-from estimators.dyn_frisch import Blocks, FrischProblem, yw_gradient
+from estimators.dyn_frisch import Blocks, FrischProblem, yw_gradient, yw_path
 from estimators.dynamic import arx_rows
-
-
-def exact_yw_path(regs: np.ndarray, na: int, nb: int, start: int,
-                  grid: int = 13, iters: int = 34):
-    """The offline Yule-Walker Frisch scheme at every k, vectorised over k (lambda = 1).
-
-    An independent implementation of RFS eq. 14, 16a, 17, 19, 20, 23 and 50a:
-    cumulative covariances, then a grid and golden-section search on sigma_u for
-    all k at once. Returns sigma_u^k, sigma_y^k and Sigma_phibar^k.
-    """
-    n, ny = na + nb + 1, na + 1
-    k = np.arange(1, len(regs) + 1)[:, None, None]
-    c = np.cumsum(regs[:, :, None] * regs[:, None, :n], axis=0) / k
-    c[:start] = c[start]
-    s, z = c[:, :n], c[:, n:]
-    sy, syu, su = s[:, :ny, :ny], s[:, :ny, ny:], s[:, ny:, ny:]
-    suy = np.swapaxes(syu, 1, 2)
-    smax = np.linalg.eigvalsh(su - suy @ np.linalg.solve(sy, syu))[:, 0]     # eq. 50a
-    eye = np.eye(nb)
-
-    def point(sig_u):
-        zm = np.linalg.solve(su - sig_u[:, None, None] * eye, suy)
-        a_mat = sy - syu @ zm                                                  # eq. 17
-        lam, vec = np.linalg.eigh(0.5 * (a_mat + np.swapaxes(a_mat, 1, 2)))
-        abar = vec[:, :, 0] / vec[:, :1, 0]
-        tb = np.concatenate([abar, -np.einsum("kpi,ki->kp", zm, abar)], axis=1)
-        e = np.einsum("kqi,ki->kq", z, tb)
-        return (e * e).sum(1), lam[:, 0]                                       # eq. 19, 16a
-
-    rhos = np.linspace(0.0, 1.0, grid)
-    best = np.argmin(np.stack([point(r * smax)[0] for r in rhos], axis=1), axis=1)
-    lo, hi = rhos[np.maximum(best - 1, 0)], rhos[np.minimum(best + 1, grid - 1)]
-    g = (math.sqrt(5.0) - 1.0) / 2.0
-    for _ in range(iters):
-        c1, c2 = hi - g * (hi - lo), lo + g * (hi - lo)
-        left = point(c1 * smax)[0] < point(c2 * smax)[0]
-        hi, lo = np.where(left, c2, hi), np.where(left, lo, c1)
-    sig_u = 0.5 * (lo + hi) * smax
-    return sig_u, point(sig_u)[1], s
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +22,7 @@ def paper_runs():
         est = estimators.create("rfs", na=2, nb=2)
         regs = est.regressors(rows)
         start = est.config.n_init - 1
-        su, sy, _ = exact_yw_path(regs, 2, 2, start)
+        su, sy, _ = yw_path(regs, 2, 2, start)
         lag = est.layout.L
         out.append((rows, np.r_[np.zeros(lag), su], np.r_[np.zeros(lag), sy]))
     return out
