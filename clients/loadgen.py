@@ -296,7 +296,7 @@ class LoadGen:
             self.daemon = SpawnedDaemon(prefix=a.prefix, publish_interval=a.publish_interval,
                                         extra_args=a.daemon_arg)
             self.endpoint = self.daemon.endpoint
-            self.client = connect(self.endpoint, a.prefix, a.timeout)
+            self.client = self.daemon.connect(a.timeout)
             status = self.daemon.wait_ready(self.client)
             pid, how = self.daemon.pid, "spawned"
         else:
@@ -643,7 +643,7 @@ def render_report(r: dict[str, Any]) -> str:
 def cmd_loadgen(args: argparse.Namespace) -> int:
     try:
         result = LoadGen(args).run()
-    except (LoadgenError, WorkerError) as exc:
+    except (LoadgenError, WorkerError, RuntimeError, TimeoutError) as exc:
         print(f"frisch loadgen: {exc}", file=sys.stderr)
         return 2
     result = {k: _finite_or_none(v) for k, v in result.items()}

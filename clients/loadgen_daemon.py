@@ -63,7 +63,22 @@ class SpawnedDaemon:
                                      stdin=subprocess.DEVNULL)
         self.pid = self.proc.pid
 
-    def wait_ready(self, client: Client, timeout: float = 20.0) -> dict[str, Any]:
+    def connect(self, timeout: float, wait: float = 60.0) -> Client:
+        """A client session, retried while the daemon is still starting (bounded)."""
+        deadline = time.monotonic() + wait
+        while True:
+            try:
+                return Client(self.endpoint, prefix=self.prefix, timeout=timeout)
+            except Exception:
+                if self.proc.poll() is not None:
+                    raise RuntimeError(f"frischd exited with {self.proc.returncode}; "
+                                       f"log: {self.log_tail()}") from None
+                if time.monotonic() > deadline:
+                    raise TimeoutError(f"spawned frischd did not listen within {wait:.0f}s; "
+                                       f"log: {self.log_tail()}") from None
+                time.sleep(0.1)
+
+    def wait_ready(self, client: Client, timeout: float = 30.0) -> dict[str, Any]:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:

@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import wire  # noqa: E402
-from clients.loadgen_daemon import SpawnedDaemon, connect  # noqa: E402
+from clients.loadgen_daemon import SpawnedDaemon  # noqa: E402
 
 LINE = re.compile(r"^(?P<stack>.*) (?P<count>\d+)$")
 THREAD = re.compile(r"^thread \((?P<tid>[^)]*)\)(?::\s*(?P<name>.*))?$")
@@ -115,7 +115,7 @@ def main() -> int:
     lg = None
     raw = args.raw_out or tempfile.mktemp(prefix="pyspy-", suffix=".txt")
     try:
-        client = connect(daemon.endpoint, prefix, 5.0)
+        client = daemon.connect(5.0)
         daemon.wait_ready(client)
         frisch = str(Path(sys.executable).parent / "frisch")
         lg = subprocess.Popen([frisch, "loadgen", "--connect", daemon.endpoint, "--json",

@@ -34,7 +34,16 @@ def loadgen(args: list[str], timeout: float = 900.0) -> dict[str, Any]:
 
 def median_run(args: list[str], key: Callable[[dict[str, Any]], float], repeat: int
                ) -> tuple[dict[str, Any], list[float]]:
-    runs = [loadgen(args) for _ in range(repeat)]
+    runs: list[dict[str, Any]] = []
+    failures = 0
+    while len(runs) < repeat:
+        try:
+            runs.append(loadgen(args))
+        except (RuntimeError, subprocess.TimeoutExpired, json.JSONDecodeError) as exc:
+            failures += 1
+            print(f"  run failed ({failures}): {str(exc)[-300:]}", file=sys.stderr)
+            if failures > repeat:
+                raise
     values = [key(r) for r in runs]
     med = statistics.median_low(values)
     return runs[values.index(med)], values
