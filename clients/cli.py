@@ -22,6 +22,7 @@ from wire.summary import fmt_number, summary
 from . import simulate
 from .client import DEFAULT_ENDPOINT, Client, FrischError
 from .table import render
+from .watch_view import add_watch_arguments
 
 EXTRA_COMMANDS = ("clients.loadgen", "clients.plot")
 
@@ -306,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--once", action="store_true", help="print one frame and exit")
     s.add_argument("--duration", type=float, default=0.0, help="stop after SECONDS (0: never)")
     s.add_argument("--lines", action="store_true", help="one line per update instead of a table")
+    add_watch_arguments(s)
     s.set_defaults(func=cmd_watch)
 
     s = sub.add_parser("status", parents=[common], help="daemons' counters")

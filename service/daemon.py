@@ -30,7 +30,7 @@ from .snapshot import Snapshotter
 
 ORDER_KEYS = ("na", "nb", "n_zeta", "l", "n_inputs", "order", "q")
 WIDTH_KEYS = ("n",)
-WINDOW_KEYS = ("m",)
+WINDOW_KEYS = ("m", "window")
 
 
 class DaemonError(Exception):
@@ -173,9 +173,11 @@ class Daemon:
                               f"{self.cfg.limits.max_width}")
         return self.insert_session(name, est)
 
-    def insert_session(self, name: str, est: estimators.Estimator) -> Session:
+    def insert_session(self, name: str, est: estimators.Estimator, *,
+                       state_bytes: int | None = None) -> Session:
         lim = self.cfg.limits
-        size = state_nbytes(est.state())
+        # the kind's arrays only (state() would also copy the config: 10x slower)
+        size = state_nbytes(est._get_state()) if state_bytes is None else state_bytes
         if size > lim.max_state_bytes:
             raise DaemonError("limit_exceeded", f"estimator state of {size} bytes exceeds "
                                                 f"max_state_bytes={lim.max_state_bytes}")
@@ -412,9 +414,11 @@ class Daemon:
                 self._reply_err(query, "internal", repr(exc))
 
     def estimate_body(self, sess: Session, history: int = 0) -> dict[str, Any]:
-        with sess.lock:
-            est = sess.snapshot_estimate()
-            hist = list(sess.history)[-history:] if history > 0 else None
+        est = sess.current_estimate()
+        hist = None
+        if history > 0:
+            with sess.lock:
+                hist = list(sess.history)[-history:]
         body = {"v": wire.VERSION, "name": sess.name, "kind": sess.kind,
                 "daemon": self.cfg.id, "time": time.time(), "estimate": est}
         if hist is not None:
@@ -458,6 +462,11 @@ class Daemon:
             for sess in sessions:
                 if sess.version == sess.published_version or self._stop.is_set():
                     continue
+                # a kind whose estimate is expensive is published less often: its
+                # solve takes at most ~10% of the time between its publications
+                if t0 - sess.last_publish < 10 * sess.estimate_cost:
+                    continue
+                sess.last_publish = t0
                 try:
                     body = self.estimate_body(sess)
                     sess.published_version = body["estimate"]["stream"]["version"]

@@ -15,12 +15,14 @@ import numpy as np
 
 import estimators
 
+SLOW_ESTIMATE = 0.005   # seconds: slower estimates are solved outside the session lock
+
 
 class Session:
     __slots__ = (
         "name", "kind", "estimator", "lock", "created", "version", "published_version",
         "last_publish", "_cache", "_cache_version", "history", "stream", "publishers",
-        "errors", "last_update", "max_publishers", "state_bytes",
+        "errors", "last_update", "max_publishers", "state_bytes", "estimate_cost",
     )
 
     def __init__(self, name: str, estimator: estimators.Estimator, *, history: int = 100,
@@ -46,6 +48,7 @@ class Session:
         self.errors: dict[str, int] = {}
         self.last_update = 0.0
         self.max_publishers = max_publishers
+        self.estimate_cost = 0.0       # seconds the last estimate() took
         self.state_bytes = 0           # estimator state size at creation (limits)
 
     # ------------------------------------------------------------------ ingest
@@ -130,11 +133,38 @@ class Session:
     def snapshot_estimate(self) -> dict[str, Any]:
         """Estimate + stream counters, cached per version (call with the lock held)."""
         if self._cache_version != self.version or self._cache is None:
-            est = self.estimator.estimate()
-            self._cache = est
+            t0 = time.perf_counter()
+            self._cache = self.estimator.estimate()
+            self.estimate_cost = time.perf_counter() - t0
             self._cache_version = self.version
         out = dict(self._cache)
         out["stream"] = self.stream_info()
+        return out
+
+    def current_estimate(self) -> dict[str, Any]:
+        """A consistent estimate without holding the lock through a slow solve.
+
+        Cheap kinds are solved under the lock. A kind whose last ``estimate()``
+        took longer than :data:`SLOW_ESTIMATE` seconds is solved on an exact copy
+        (``from_state(state())``, exact by the conformance suite) outside the
+        lock, so samples keep flowing meanwhile.
+        """
+        with self.lock:
+            if (self._cache_version == self.version and self._cache is not None) \
+                    or self.estimate_cost < SLOW_ESTIMATE:
+                return self.snapshot_estimate()
+            version = self.version
+            clone = type(self.estimator).from_state(self.estimator.state())
+            stream = self.stream_info()
+        t0 = time.perf_counter()
+        est = clone.estimate()
+        cost = time.perf_counter() - t0
+        with self.lock:
+            self.estimate_cost = cost
+            if self._cache_version < version or self._cache is None:
+                self._cache, self._cache_version = est, version
+        out = dict(est)
+        out["stream"] = stream
         return out
 
     def reset(self) -> None:
