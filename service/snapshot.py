@@ -186,6 +186,8 @@ class Snapshotter:
             self.restored = {"sessions": 0, "carried": 0, "seconds": 0.0, "file": False}
             logs.log("snapshot_none", path=self.path)
             return self.restored
+        from .daemon import state_nbytes  # (daemon imports this module)
+
         doc = read_snapshot(self.path)
         d = self.daemon
         restored = 0
@@ -202,8 +204,9 @@ class Snapshotter:
                 why = "duplicate"
             else:
                 try:
-                    est = estimators.from_state(record_state(rec))
-                    sess = d.insert_session(name, est)
+                    state = record_state(rec)
+                    est = estimators.from_state(state)
+                    sess = d.insert_session(name, est, state_bytes=state_nbytes(state["data"]))
                     apply_record(sess, rec)
                     restored += 1
                 except Exception as exc:
