@@ -126,10 +126,9 @@ def test_registry_limits_are_errors_and_leave_nothing_behind() -> None:
 
 
 def test_state_size_limits() -> None:
-    one = estimators.create(KIND, n=2).state()
     from service.daemon import state_nbytes
 
-    size = state_nbytes(one)
+    size = state_nbytes(estimators.create(KIND, n=2).state()["data"])   # the kind's arrays
     assert size > 100
     d = make_daemon(max_state_bytes=size - 1)
     with pytest.raises(DaemonError, match="max_state_bytes") as info:
