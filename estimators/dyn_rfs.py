@@ -9,7 +9,8 @@ A, step 5):
 
 a) eq. 26        ``gamma_k``;
 b) eq. 25        ``Sigma_phibar`` and ``Sigma_zeta_phibar`` (one rank-one update);
-c) eq. 36        normalised-gain RLS: ``theta_LS`` and ``P_k ~ Sigma_phi^-1``;
+c) eq. 36        normalised-gain RLS: ``theta_LS`` and ``P_k ~ Sigma_phi^-1``
+                 (``P_0 = (p0/s^2) I``, ``s^2`` the mean square of the first regressor);
 d) eq. 43-48     steepest-descent step on ``sigma_u`` with step ``mu_u``, projected
                  into ``[0, sigma_u_max]`` (Remark 6, eq. 49a);
 e) eq. 37-42     conjugate-gradient tracking of ``lambda_min(A_k) = sigma_y``,
@@ -75,6 +76,7 @@ import numpy as np
 from scipy.linalg.blas import daxpy, dger
 
 from .dyn_frisch import Blocks, FrischProblem, Singular
+from .dyn_rls import WINDUP
 
 TINY = 1e-300
 MARGIN = 1e-6          # sigma_u is kept below (1 - MARGIN) * sigma_u_max
@@ -148,6 +150,7 @@ class RFSCore:
         self.W = 1.0
         self.Wd = 0.0
         self.V = 0.0
+        self.pcap = WINDUP * (n - 1) * p0
         self.count = 0
         self.ready = False
         self.tb = np.r_[1.0, np.zeros(n - 1)]       # thetabar = [1, theta]
@@ -168,7 +171,7 @@ class RFSCore:
 
     # ------------------------------------------------------------------ state
     _ARRAYS = ("c", "P", "theta_ls", "tb", "dvec", "x9", "sig", "wv")
-    _FLOATS = ("wc", "W", "Wd", "V", "su", "sy", "rho", "rho_rel", "cost", "grad")
+    _FLOATS = ("wc", "W", "Wd", "V", "pcap", "su", "sy", "rho", "rho_rel", "cost", "grad")
     _INTS = ("count", "reinits", "projections", "degenerate", "init_failures")
 
     def get_state(self) -> dict[str, Any]:
@@ -280,6 +283,11 @@ class RFSCore:
             pb = v[:n]
             phi = pb[1:]
             y = -pb[0]
+            if self.count == 0:                  # scale-free prior P_0 = (p0 / s^2) I
+                s2 = float(phi @ phi) / (n - 1)
+                if s2 > 0.0:
+                    P[...] = np.eye(n - 1) * (self.p0 / s2)
+                    self.pcap = WINDUP * (n - 1) * self.p0 / s2
             # a)-b) eq. 26 and 25: C <- (1 - gamma) C + gamma [phibar; zeta] phibar^T
             wc = lam * wc + 1.0
             gam = 1.0 / wc
@@ -290,12 +298,13 @@ class RFSCore:
             W = lw + 1.0
             Wd = lam * Wd + 1.0
             pphi = P @ phi
-            den = float(phi @ pphi) + lw
+            den = max(float(phi @ pphi), 0.0) + lw    # P >= 0 up to rounding
             e = y - float(phi @ th_ls)
             daxpy(pphi, th_ls, a=e / den)
             vv = pphi * (1.0 / sqrt(den))
             dger(-1.0, vv, vv, a=P.T, overwrite_a=1)
-            np.multiply(P, W / lw, out=P)
+            if lam == 1.0 or P.trace() < self.pcap:    # no wind-up (dyn_rls.WINDUP)
+                np.multiply(P, W / lw, out=P)
             V = lam * V + e * e * lw / den
             self.count += 1
             if not self.ready:

@@ -13,10 +13,14 @@ W_{k-1} + 1`` (eq. 26) the recursion (36) is::
 
 so that ``P_k`` is the inverse of the *normalised* covariance ``R_k = S_k/W_k``
 (``S_k = lambda S_{k-1} + phi_k phi_k^T``). The recursion starts from ``P_0 =
-p0 I`` with prior weight ``W_0 = 1``: ``S_0 = I/p0``, i.e. a ridge of ``1/p0``
+(p0 / s^2) I`` with prior weight ``W_0 = 1``, ``s^2 = phi_1^T phi_1 / p`` the
+mean square of the first regressor (scale free): ``S_0 = (s^2/p0) I``, a ridge
 that forgetting washes out; with ``lambda = 1``, ``theta_k`` is exactly the
 ridge-regularised LS estimate of eq. 29. ``(1-gamma_k)/gamma_k = lambda W_{k-1}``
-and ``1/(1-gamma_k) = W_k / (lambda W_{k-1})`` are used in that form.
+and ``1/(1-gamma_k) = W_k / (lambda W_{k-1})`` are used in that form. With
+``lambda < 1`` and a regressor that stops exciting some direction, ``P`` grows
+like ``lambda^-k`` there (covariance wind-up); the factor ``1/(1-gamma_k)`` is
+skipped while ``trace P`` exceeds ``WINDUP`` times its prior value.
 
 The LS loss ``V_k = sum_i beta_i^k (y_i - phi_i^T theta_k)^2`` (plus the prior
 term) follows the classical identity ``V_k = lambda V_{k-1} + e_k^2 lambda W_{k-1}
@@ -30,6 +34,8 @@ from typing import Any
 
 import numpy as np
 
+WINDUP = 1e10   # forgetting stops scaling P up beyond WINDUP x its prior (no excitation)
+
 
 class RLSCore:
     """State of eq. 36 for ``p`` parameters: ``theta``, ``P``, ``W`` (= 1/gamma), loss."""
@@ -42,48 +48,40 @@ class RLSCore:
         self.Wd = 0.0       # weight of the data alone (eq. 26 started at gamma_1 = 1)
         self.V = 0.0
         self.count = 0
+        self.scale = 1.0    # s^2 of the prior
 
     def run(self, phis: np.ndarray, ys: np.ndarray) -> None:
         """Eq. 36 for each row of ``phis`` (oldest first); commits only at the end."""
         lam = self.lam
         theta = self.theta.copy()
         P = self.P.copy()
+        scale = self.scale
+        if self.count == 0 and len(ys):
+            s2 = float(phis[0] @ phis[0]) / self.p
+            if s2 > 0.0:
+                scale, P = s2, np.eye(self.p) * (self.p0 / s2)
         W, Wd, V = self.W, self.Wd, self.V
         outer = np.outer
+        cap = WINDUP * self.p * self.p0 / scale
         for phi, y in zip(phis, ys, strict=True):
             lw = lam * W                    # (1 - gamma_k) / gamma_k
             W = lw + 1.0
             Wd = lam * Wd + 1.0
             pphi = P @ phi
-            den = float(phi @ pphi) + lw
+            den = max(float(phi @ pphi), 0.0) + lw    # P >= 0 up to rounding
             e = float(y - phi @ theta)
             theta += pphi * (e / den)                           # eq. 36a-b
             v = pphi * (1.0 / sqrt(den))
             P -= outer(v, v)                                    # exactly symmetric
-            P *= W / lw                                         # eq. 36c
+            if lam == 1.0 or P.trace() < cap:     # no windup without excitation
+                P *= W / lw                                     # eq. 36c
             V = lam * V + e * e * lw / den
-        self.theta, self.P, self.W, self.Wd, self.V = theta, P, W, Wd, V
+        self.theta, self.P, self.W, self.Wd, self.V, self.scale = theta, P, W, Wd, V, scale
         self.count += len(ys)
-
-    def step(self, phi: np.ndarray, y: float) -> None:
-        """One row, in place (used inside the RFS recursion)."""
-        lam = self.lam
-        lw = lam * self.W
-        self.W = lw + 1.0
-        self.Wd = lam * self.Wd + 1.0
-        pphi = self.P @ phi
-        den = float(phi @ pphi) + lw
-        e = float(y - phi @ self.theta)
-        self.theta += pphi * (e / den)
-        v = pphi * (1.0 / sqrt(den))
-        self.P -= np.outer(v, v)
-        self.P *= self.W / lw
-        self.V = lam * self.V + e * e * lw / den
-        self.count += 1
 
     def ridge(self) -> float:
         """The prior's share of ``R_k`` (``lambda^k / (p0 W_k)``)."""
-        return float(self.lam ** self.count) / (self.p0 * self.W)
+        return float(self.lam ** self.count) * self.scale / (self.p0 * self.W)
 
     def summary(self) -> dict[str, Any]:
         """theta, residual variance and the nominal parameter covariance ``s^2 S_k^-1``."""
@@ -103,10 +101,12 @@ class RLSCore:
 
     def get_state(self) -> dict[str, Any]:
         return {"theta": self.theta.copy(), "P": self.P.copy(), "W": float(self.W),
-                "Wd": float(self.Wd), "V": float(self.V), "count": int(self.count)}
+                "Wd": float(self.Wd), "V": float(self.V), "count": int(self.count),
+                "scale": float(self.scale)}
 
     def set_state(self, d: dict[str, Any]) -> None:
         self.theta = np.array(d["theta"], dtype=np.float64)
         self.P = np.array(d["P"], dtype=np.float64)
         self.W, self.Wd, self.V = float(d["W"]), float(d["Wd"]), float(d["V"])
         self.count = int(d["count"])
+        self.scale = float(d["scale"])

@@ -372,17 +372,23 @@ class Rafs(_FrischBase):
         start = self.samples
         end = start + x.shape[0]
         last = (end // k) * k          # last solve point in (start, end]
-        moments = copy.deepcopy(self.moments)
-        sol, solved_at = self.sol, self.solved_at
-        if last > start:
-            moments.update(x[:last - start])
-            sol = self._solve_now(moments)
-            solved_at = last
-            if last < end:
-                moments.update(x[last - start:])
-        else:
-            moments.update(x)
-        self.moments, self.sol, self.solved_at = moments, sol, solved_at
+        moments = self.moments
+        # WindowMoments.update replaces (never mutates) its arrays: references suffice
+        saved = (moments.mean, moments.weight, moments.done, moments.tail)
+        try:
+            sol, solved_at = self.sol, self.solved_at
+            if last > start:
+                moments.update(x[:last - start])
+                sol = self._solve_now(moments)
+                solved_at = last
+                if last < end:
+                    moments.update(x[last - start:])
+            else:
+                moments.update(x)
+        except BaseException:
+            moments.mean, moments.weight, moments.done, moments.tail = saved
+            raise
+        self.sol, self.solved_at = sol, solved_at
 
     def _estimate(self) -> dict[str, Any]:
         out = self._format(self.sol, self.solved_at)
@@ -434,11 +440,9 @@ class RLS(Estimator):
     def _update(self, x: np.ndarray) -> None:
         raw = np.concatenate([self.hist, x]) if self.hist.size else x
         wins = self.layout.windows(raw)
-        core = copy.deepcopy(self.core)
-        if wins.shape[0]:
+        if wins.shape[0]:                    # RLSCore.run commits only at its end
             phibar = wins[:, self.idx] * self.sign
-            core.run(np.ascontiguousarray(phibar[:, 1:]), wins[:, 0].copy())
-        self.core = core
+            self.core.run(np.ascontiguousarray(phibar[:, 1:]), wins[:, 0].copy())
         self.hist = np.array(raw[-self.layout.L:])
 
     def _estimate(self) -> dict[str, Any]:

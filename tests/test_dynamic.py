@@ -75,7 +75,7 @@ def test_rls_is_ridge_least_squares():
     u, y = rows[:, 0], rows[:, 1]
     phi = np.array([[-y[k - 1], -y[k - 2], u[k - 1], u[k - 2]] for k in range(2, len(y))])
     target = y[2:]
-    ridge = np.eye(4) / 100.0
+    ridge = np.eye(4) * (phi[0] @ phi[0] / 4) / 100.0      # prior (s^2 / p0) I
     theta = np.linalg.solve(ridge + phi.T @ phi, phi.T @ target)
     out = est.estimate()
     np.testing.assert_allclose(out["theta"], theta, rtol=1e-10, atol=1e-12)
@@ -96,7 +96,7 @@ def test_rls_with_forgetting_is_weighted_least_squares():
     phi = np.array([[-y[k - 1], -y[k - 2], u[k - 1], u[k - 2]] for k in range(2, len(y))])
     n = len(phi)
     w = lam ** np.arange(n - 1, -1, -1)
-    prior = lam ** n / p0
+    prior = lam ** n * (phi[0] @ phi[0] / 4) / p0
     theta = np.linalg.solve(prior * np.eye(4) + (phi * w[:, None]).T @ phi,
                             (phi * w[:, None]).T @ y[2:])
     np.testing.assert_allclose(est.estimate()["theta"], theta, rtol=1e-9, atol=1e-12)
