@@ -123,8 +123,9 @@ class RLSConfig(Config):
     forgetting: float = dataclasses.field(
         default=1.0, metadata={"doc": "forgetting factor lambda, 0 < lambda <= 1 (eq. 24-26)"})
     p0: float = dataclasses.field(
-        default=1e4, metadata={"doc": "initial P = p0 I with one prior sample of weight: "
-                                      "a ridge of 1/p0 on the normalised covariance"})
+        default=1e4, metadata={"doc": "initial P = (p0/s^2) I, s^2 the mean square of the "
+                                      "first regressor, with one prior sample of weight: a "
+                                      "relative ridge of 1/p0"})
 
     def validate(self) -> None:
         _check_orders(self)
@@ -511,7 +512,7 @@ class RfsConfig(Config):
         default=None, metadata={"doc": "regressors accumulated before the recursion starts "
                                        "(Appendix A steps 2-4); default max(4(na+nb+1), 20)"})
     p0: float = dataclasses.field(
-        default=1e4, metadata={"doc": "RLS initial P = p0 I (eq. 36), one prior sample"})
+        default=1e4, metadata={"doc": "RLS initial P = (p0/s^2) I (eq. 36), as rls"})
     reinit_tol: float = dataclasses.field(
         default=0.1, metadata={"doc": "Remark 4: re-initialise the sigma_y tracker when "
                                        "rho_k / ||K xbar||^2 exceeds this"})
