@@ -2,7 +2,8 @@
 
     .venv/bin/python scripts/rfs_bench.py [--seconds 0.5]
 
-Prints microseconds per sample of each kind, measured in the same run, the
+Prints microseconds per sample of each kind, measured in the same run
+(interleaved rounds, the best of each kept), the
 ratio rfs/rafs (the paper: about 1/2) and the growth exponent of each cost
 with the number of parameters between consecutive orders (2 = quadratic).
 ``rfs`` and ``rls`` are fed 50 rows per update, ``rafs`` one row per update
@@ -21,15 +22,18 @@ from clients.benchmarks.dynamic import BATCH, ORDERS, _feeder
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=0.5, help="timing per kind and order")
+    ap.add_argument("--seconds", type=float, default=0.3, help="timing per kind and round")
+    ap.add_argument("--rounds", type=int, default=5,
+                    help="interleaved rounds; the minimum per kind is kept (noisy machines)")
     args = ap.parse_args()
     rows = []
     for order in ORDERS:
-        cost = {
-            "rls": time_per_update(_feeder("rls", order, BATCH), args.seconds),
-            "rfs": time_per_update(_feeder("rfs", order, BATCH), args.seconds),
-            "rafs": time_per_update(_feeder("rafs", order, 1), args.seconds),
-        }
+        feeders = {"rls": _feeder("rls", order, BATCH), "rfs": _feeder("rfs", order, BATCH),
+                   "rafs": _feeder("rafs", order, 1)}
+        cost = dict.fromkeys(feeders, float("inf"))
+        for _ in range(args.rounds):
+            for name, fn in feeders.items():
+                cost[name] = min(cost[name], time_per_update(fn, args.seconds))
         rows.append((order, cost))
     print(f"{'na=nb':>6} {'params':>6} {'rls us':>9} {'rfs us':>9} {'rafs us':>10} "
           f"{'rfs/rafs':>9} {'rfs growth':>10} {'rafs growth':>11}")
