@@ -42,7 +42,8 @@ def parse_set(items: list[str] | None) -> dict[str, Any]:
 
 
 def client_from(args: argparse.Namespace) -> Client:
-    return Client(args.connect, prefix=args.prefix, timeout=args.timeout)
+    return Client(args.connect, prefix=args.prefix, timeout=args.timeout,
+                  zenoh_config_file=args.zenoh_config or None)
 
 
 # --------------------------------------------------------------------- commands
@@ -250,6 +251,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"zenoh endpoint of a daemon or router ({DEFAULT_ENDPOINT})")
     common.add_argument("--prefix", default=wire.DEFAULT_PREFIX, help="key prefix (frisch)")
     common.add_argument("--timeout", type=float, default=5.0, help="query timeout, seconds")
+    common.add_argument("--zenoh-config", metavar="FILE", default="",
+                        help="zenoh JSON5 config to start from (credentials, TLS); "
+                             "--connect and client mode are applied on top")
     p = argparse.ArgumentParser(prog="frisch", description="Frisch client: sessions, feeds, "
                                 "estimates, live views, benchmarks and load tests.")
     sub = p.add_subparsers(dest="command", required=True)

@@ -32,6 +32,7 @@ class Limits:
     max_window_cells: int = 10_000_000     # window length m times row width n
     max_state_bytes: int = 64 * 1024 * 1024          # one session's estimator state
     max_total_state_bytes: int = 2 * 1024 * 1024 * 1024  # all sessions together
+    max_pending_bytes: int = 256 * 1024 * 1024    # sample payloads queued for the ingest worker
 
     def validate(self) -> None:
         for f in dataclasses.fields(self):

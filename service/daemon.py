@@ -67,7 +67,7 @@ class Daemon:
         self.hooks_after_start: list = []   # callables(daemon) run at the end of start()
         self.hooks_before_stop: list = []   # callables(daemon) run first in stop()
         self.hooks_after_stop: list = []    # callables(daemon) run once nothing can arrive
-        self.status_extras: list = []       # callables() -> dict merged into status()
+        self.status_extras: list = [self._ingest_status]  # callables() -> dict for status()
         self.state_bytes = 0                # estimator state of all sessions, at creation
         self.publish_lag = 0.0              # last publish pass: max(publish time - update)
         self.publish_cycle = 0.0            # last publish pass: seconds it took
@@ -436,6 +436,13 @@ class Daemon:
             "limits": self.cfg.to_dict()["limits"], "time": now,
             **self._status_extras(),
         }
+
+    def _ingest_status(self) -> dict[str, Any]:
+        w = self.ingest
+        return {"ingest": {"pending_messages": w.pending(),
+                           "pending_bytes": w.bytes_in - w.bytes_out,
+                           "backpressure_waits": w.waits, "passes": w.passes,
+                           "busy_seconds": round(w.busy_seconds, 6)}}
 
     def _status_extras(self) -> dict[str, Any]:
         out: dict[str, Any] = {}

@@ -97,12 +97,30 @@ class IngestWorker:
         self._thread = threading.Thread(target=self._run, name="frischd-ingest", daemon=True)
         self.passes = 0
         self.busy_seconds = 0.0
+        # written by one thread each, so their difference needs no lock
+        self.bytes_in = 0            # by submit (the zenoh thread)
+        self.bytes_out = 0           # by the worker
+        self.waits = 0               # times submit waited for the worker (back-pressure)
+        self.max_pending_bytes = daemon.cfg.limits.max_pending_bytes
 
     # called on the zenoh thread: keep it tiny
     def submit(self, key: str, payload: bytes) -> None:
+        """Queue one message. Past ``max_pending_bytes`` queued, wait for the worker.
+
+        Waiting here holds up zenoh's delivery, which with BLOCK congestion
+        control back-pressures the publishers through TCP: memory stays bounded
+        and nothing is dropped.
+        """
+        self.bytes_in += len(payload)
         self.queue.append((key, payload))
         if self._idle:
             self._wake.set()
+        if self.bytes_in - self.bytes_out > self.max_pending_bytes:
+            self.waits += 1
+            while (self.bytes_in - self.bytes_out > self.max_pending_bytes
+                   and not self._stop.is_set()):
+                self._wake.set()
+                time.sleep(0.001)
 
     def start(self) -> None:
         self._thread.start()
@@ -138,6 +156,7 @@ class IngestWorker:
                          trace=traceback.format_exc(limit=4))
             self.busy_seconds += time.perf_counter() - t0
             self.passes += 1
+            self.bytes_out += sum(len(p) for _, p in batch)
 
     # ------------------------------------------------------------------ work
     def process(self, batch: list[tuple[str, bytes]]) -> None:

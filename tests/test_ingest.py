@@ -1,0 +1,75 @@
+"""The samples hot path (service/ingest.py): grouping, fallback, back-pressure."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import estimators
+import wire
+from service.config import DaemonConfig
+from service.daemon import Daemon
+from tests.compare import assert_close
+from tests.e2e_support import running_daemon
+
+KEY = "frisch/g/x/@samples"
+
+
+def _daemon() -> Daemon:
+    d = Daemon(DaemonConfig(listen=[], id="ingest-test"))
+    d.add_session("g/x", "bbrf", {"n": 3, "m": 20})
+    return d
+
+
+def _rows(n: int, seed: int) -> np.ndarray:
+    return estimators.get("bbrf").simulate({"n": 3, "m": 20}, n, np.random.default_rng(seed))
+
+
+def test_grouped_messages_equal_one_update_and_a_bad_one_is_isolated():
+    d = _daemon()
+    rows = _rows(400, 1)
+    batch = []
+    for i in range(40):
+        chunk = rows[10 * i:10 * i + 10]
+        if i == 17:
+            chunk = chunk.copy()
+            chunk[3, 1] = np.nan                 # one bad message in the middle
+        batch.append((KEY, wire.encode_samples(chunk, pub="p", seq=10 * i)))
+    batch.append((KEY, wire.encode_samples(np.ones((2, 4)), pub="p", seq=400)))  # wrong width
+    batch.append((KEY, b"\x92\x01"))                                            # not a map
+    batch.append(("frisch/g/nobody/@samples", wire.encode_samples(rows[:3])))
+    d.ingest.process(batch)
+    sess = d.sessions["g/x"]
+    st = sess.stream
+    assert st["samples"] == 390 and st["rejected"] == 12
+    assert sess.errors == {"non_finite": 1, "bad_width": 1, "bad_payload": 1}
+    assert d.error_codes["unknown_session"] == 1
+    assert sess.publishers["p"] == 402
+    ref = estimators.create("bbrf", n=3, m=20)
+    ref.update(np.vstack([rows[:170], rows[180:]]))
+    assert_close(sess.estimator.estimate(), ref.estimate())
+
+
+def test_replays_and_overlaps_inside_one_group():
+    d = _daemon()
+    rows = _rows(100, 2)
+    msgs = [(0, 40), (20, 60), (20, 60), (70, 100)]    # overlap, full replay, gap of 10
+    d.ingest.process([(KEY, wire.encode_samples(rows[a:b], pub="q", seq=a)) for a, b in msgs])
+    st = d.sessions["g/x"].stream
+    assert (st["samples"], st["duplicates"], st["missing"]) == (90, 60, 10)
+    ref = estimators.create("bbrf", n=3, m=20)
+    ref.update(np.vstack([rows[:60], rows[70:]]))
+    assert_close(d.sessions["g/x"].estimator.estimate(), ref.estimate())
+
+
+def test_backpressure_bounds_the_queue_and_loses_nothing(tmp_path):
+    """A 1-byte pending limit: every message waits for the worker; BLOCK publishers slow
+    down and nothing is lost."""
+    with running_daemon("--limit", "max_pending_bytes=1", tmp_path=tmp_path) as (_, c):
+        c.create("bp/one", "frisch", n=3)
+        rows = _rows(6_000, 3)
+        c.feed("bp/one", rows, batch=10, timeout=120)        # 600 messages of 10 rows
+        st = c.stats("bp/one")["bp/one"]["stream"]
+        status = c.status()[0]
+    assert st["samples"] == 6_000 and st["missing"] == 0 and st["errors"] == 0
+    assert status["ingest"]["pending_bytes"] == 0
+    assert status["ingest"]["backpressure_waits"] == 600
