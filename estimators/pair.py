@@ -136,6 +136,82 @@ def _normalize_last(a: np.ndarray) -> np.ndarray:
     return a / last
 
 
+def _root_directions(phi: np.ndarray) -> np.ndarray:
+    """:func:`_root_direction` for a stack of angle vectors (rows), same arithmetic."""
+    k, n1 = phi.shape
+    u = np.empty((k, n1 + 1))
+    s = np.ones(k)
+    cos, sin = np.cos(phi), np.sin(phi)
+    for i in range(n1):
+        u[:, i] = s * cos[:, i]
+        s = s * sin[:, i]
+    u[:, -1] = s
+    return u
+
+
+#: relative step of the forward differences (what ``least_squares`` uses for '2-point')
+_FD_REL_STEP = np.finfo(np.float64).eps ** 0.5
+
+
+class _Residuals:
+    """Criterion 1 residuals ``a'(d) - a''(d)`` (first n-1 entries, last one 1) [Remark 2].
+
+    ``u`` is evaluated by :func:`_root_direction`, the two kernel vectors by
+    :func:`surface_point`; the arithmetic is the same per direction, but every
+    SVD of one call (both matrices, and for :meth:`jac` every perturbed
+    direction) goes through one stacked ``numpy.linalg.svd``. :meth:`jac` is the
+    forward-difference Jacobian ``least_squares`` would form for ``jac='2-point'``
+    (step ``sqrt(eps) * sign(x) * max(1, |x|)``, ``(f(x + h e_i) - f(x)) / h_i``),
+    with the n-1 perturbed directions evaluated together.
+    """
+
+    def __init__(self, l1: np.ndarray, l2: np.ndarray) -> None:
+        self.pair = np.stack([l1, l2])                    # (2, n, n)
+        self._lin_t: dict[int, np.ndarray] = {}            # k -> (2k, n, n) stack of L^-T
+        self._last: tuple[bytes, np.ndarray] | None = None
+
+    def _stack(self, u: np.ndarray) -> np.ndarray:
+        """Rows ``a1(u_k) - a2(u_k)`` (first n-1 entries) for a stack of ``u``."""
+        k, n = u.shape
+        mats = (self.pair[None, :, :, :] * u[:, None, None, :]).reshape(2 * k, n, n)
+        p = np.linalg.svd(mats)[0][:, :, 0:1]                           # (2k, n, 1)
+        # a = L^-T p and ||a||^2, as the same BLAS products, one matrix at a time
+        lin_t = self._lin_t.get(k)
+        if lin_t is None:
+            lin = np.broadcast_to(self.pair, (k, 2, n, n)).reshape(2 * k, n, n)
+            lin_t = self._lin_t[k] = np.swapaxes(lin, 1, 2)
+        a = np.matmul(lin_t, p)[:, :, 0]
+        nrm = np.matmul(a[:, None, :], a[:, :, None])[:, 0, 0]
+        a = a / np.sqrt(nrm)[:, None]
+        last = a[:, -1:]
+        tiny = np.abs(last) < 1e-12
+        if tiny.any():
+            last = np.where(tiny, np.where(last >= 0, 1e-12, -1e-12), last)
+        a = a / last
+        return a[0::2, :-1] - a[1::2, :-1]
+
+    def __call__(self, phi: np.ndarray) -> np.ndarray:
+        f = self._stack(_root_direction(phi)[None, :])[0]
+        self._last = (phi.tobytes(), f)
+        return f
+
+    def jac(self, phi: np.ndarray) -> np.ndarray:
+        x0 = np.asarray(phi, dtype=np.float64)
+        if self._last is not None and self._last[0] == x0.tobytes():
+            f0 = self._last[1]
+        else:
+            f0 = self(x0)
+        n1 = x0.size
+        sign = (x0 >= 0).astype(float) * 2 - 1
+        h = _FD_REL_STEP * sign * np.maximum(1.0, np.abs(x0))
+        pert = np.repeat(x0[None, :], n1, axis=0)
+        idx = np.arange(n1)
+        pert[idx, idx] = x0 + h
+        dx = (x0 + h) - x0
+        fs = self._stack(_root_directions(pert))              # row i: f(x0 + h_i e_i)
+        return ((fs - f0[None, :]) / dx[:, None]).T
+
+
 def solve(sigma1: np.ndarray, sigma2: np.ndarray) -> dict[str, Any]:
     """Criterion 1 over the directions of the noise space (see the module docstring).
 
@@ -147,21 +223,16 @@ def solve(sigma1: np.ndarray, sigma2: np.ndarray) -> dict[str, Any]:
     n = sigma1.shape[0]
     l1 = np.linalg.inv(np.linalg.cholesky(sigma1))
     l2 = np.linalg.inv(np.linalg.cholesky(sigma2))
+    resid = _Residuals(l1, l2)
 
-    def resid(phi: np.ndarray) -> np.ndarray:
-        u = _root_direction(phi)
-        _, a1 = surface_point(l1, u)
-        _, a2 = surface_point(l2, u)
-        return _normalize_last(a1)[:-1] - _normalize_last(a2)[:-1]
-
-    starts = [_angles(d0) for d0 in _start_directions(n)]
-    u0 = np.sqrt(np.array(_start_directions(n)))
+    dirs = _start_directions(n)
+    u0 = np.sqrt(np.array(dirs))
     scores = np.sum((_kernels(l1, u0) - _kernels(l2, u0)) ** 2, axis=1)
     order = np.argsort(scores, kind="stable")
     best_x, best_cost = None, np.inf
     for i in order[:_N_POLISH]:
-        fit = least_squares(resid, starts[i], method="lm", xtol=1e-13, ftol=1e-13,
-                            gtol=1e-13, max_nfev=200 * n)
+        fit = least_squares(resid, _angles(dirs[i]), jac=resid.jac, method="lm", xtol=1e-13,
+                            ftol=1e-13, gtol=1e-13, max_nfev=200 * n)
         x, cost = fit.x, float(2.0 * fit.cost)
         if cost < best_cost:
             best_x, best_cost = x, cost
