@@ -100,15 +100,17 @@ def main() -> int:
         f"p50 {q['p50']:.2f} p99 {q['p99']:.2f} max {q['max']:.2f} ms", "-",
         q["p99"] <= 2.0, r, v)
 
-    # 4. wildcard get over 1000 sessions
-    r, v = median_run(["--sessions", "1000", "--rows", "10", "--rate", "2000",
-                       "--query-target", "all", "--query-rate", "20", "--watchers", "0", *d],
-                      p99("query_latency_ms"), a.repeat)
-    q = r["query_latency_ms"]
-    add("wildcard get over 1000 sessions", "p99 <= 10 ms",
-        f"p50 {q['p50']:.2f} p99 {q['p99']:.2f} max {q['max']:.2f} ms "
-        f"(incomplete {r['query_incomplete']})", "-",
-        q["p99"] <= 10.0 and r["query_incomplete"] == 0, r, v)
+    # 4. wildcard get over 1000 sessions: sessions fed slowly (0.1 msg/s each), then
+    #    (information) while every session changes twice a second
+    for rate, label in (("100", ""), ("2000", ", all 1000 changing 2x/s")):
+        r, v = median_run(["--sessions", "1000", "--rows", "10", "--rate", rate,
+                           "--query-target", "all", "--query-rate", "20", "--watchers", "0",
+                           *d], p99("query_latency_ms"), a.repeat)
+        q = r["query_latency_ms"]
+        add(f"wildcard get over 1000 sessions (ingest {rate} msg/s{label})", "p99 <= 10 ms",
+            f"p50 {q['p50']:.2f} p99 {q['p99']:.2f} max {q['max']:.2f} ms "
+            f"(incomplete {r['query_incomplete']})", "-",
+            q["p99"] <= 10.0 and r["query_incomplete"] == 0, r, v)
 
     # 5. 10 000 sessions in one daemon
     r, v = median_run(["--sessions", "10000", "--create-only"],

@@ -7,7 +7,7 @@ proposals before they are written properly. When the service changes, update
 it or delete it.
 
     # run a patched daemon (what --daemon-cmd of profile_daemon.py can start)
-    FRISCH_PATCH=poll,bound .venv/bin/python scripts/profile_patches.py daemon --listen ...
+    FRISCH_PATCH=poll,lean .venv/bin/python scripts/profile_patches.py daemon --listen ...
     # interleaved A/B runs of one scenario, variants separated by '/' ('' = unpatched)
     .venv/bin/python scripts/profile_patches.py ab wild "/qbytes,ke" --repeat 3
 
@@ -15,11 +15,11 @@ Patches (comma-separated in FRISCH_PATCH):
 
 ``poll``    the zenoh callback only appends; the worker sleeps 0.5 ms when the
             queue is empty instead of waiting on an Event (no Event.set per message)
-``bound``   the callback waits while the queue holds more than FRISCH_HWM
-            messages (20000), so BLOCK back-pressure reaches the publishers again
 ``si``      sys.setswitchinterval(0.0005)
 ``ke``      matching() keeps one zenoh.KeyExpr per session instead of building
             one per session per query
+``lean``    parse(): one combined check on the common raw-bytes message, the
+            full validation only to word the error of a message that fails it
 ``qbytes``  estimate queries never compute an estimate: each session's reply
             bytes are encoded once per version from the last computed estimate
             (fresh within one publish interval) and reused
@@ -63,27 +63,26 @@ def patch(names: set[str]) -> None:
     import service.ingest as ing
     import wire
 
-    hwm = int(os.environ.get("FRISCH_HWM", "20000"))
     if "si" in names:
         sys.setswitchinterval(0.0005)
-    if names & {"poll", "bound"}:
-        def submit(self, key: str, payload: bytes) -> None:
-            q = self.queue
-            q.append((key, payload))
-            if "bound" in names and len(q) > hwm:
-                while len(q) > hwm // 2 and not self._stop.is_set():
-                    time.sleep(0.0002)
-            elif "poll" not in names and self._idle:
-                self._wake.set()
-        ing.IngestWorker.submit = submit
     if "poll" in names:
+        def submit(self, key: str, payload: bytes) -> None:
+            self.bytes_in += len(payload)
+            self.queue.append((key, payload))             # no Event.set per message
+            if self.bytes_in - self.bytes_out > self.max_pending_bytes:
+                self.waits += 1
+                while (self.bytes_in - self.bytes_out > self.max_pending_bytes
+                       and not self._stop.is_set()):
+                    time.sleep(0.001)
+        ing.IngestWorker.submit = submit
+
         def _run(self) -> None:
             q = self.queue
             while True:
                 if not q:
                     if self._stop.is_set():
                         return
-                    time.sleep(0.0005)
+                    time.sleep(0.0005)                    # poll: batches form meanwhile
                     continue
                 batch = [q.popleft() for _ in range(min(len(q), ing.MAX_DRAIN))]
                 t0 = time.perf_counter()
@@ -93,7 +92,32 @@ def patch(names: set[str]) -> None:
                     self.daemon._count_error("internal")
                 self.busy_seconds += time.perf_counter() - t0
                 self.passes += 1
+                self.bytes_out += sum(len(p) for _, p in batch)
         ing.IngestWorker._run = _run
+    if "lean" in names:
+        import msgpack
+
+        full_parse = ing.parse
+        unpackb = msgpack.unpackb
+        Message = ing.Message
+
+        def parse(payload: bytes, max_rows: int, max_cols: int):
+            try:
+                msg = unpackb(payload)
+                data = msg["data"]
+                r, c = msg["shape"]
+            except Exception:
+                return full_parse(payload, max_rows, max_cols)     # the precise error
+            pub = msg.get("pub")
+            seq = msg.get("seq")
+            if (type(data) is bytes and type(r) is int and type(c) is int
+                    and 0 <= r <= max_rows and 0 <= c <= max_cols and len(data) == 8 * r * c
+                    and (pub is None or type(pub) is str)
+                    and (seq is None or (type(seq) is int and seq >= 0))
+                    and msg.get("v", 1) == wire.VERSION):
+                return Message(None, data, r, c, pub, seq, len(payload))
+            return full_parse(payload, max_rows, max_cols)
+        ing.parse = parse
     if "ke" in names:
         cache: dict[tuple[str, str], Any] = {}
 
