@@ -400,11 +400,10 @@ class Frisch(Estimator):
     def _estimate(self) -> dict[str, Any]:
         cfg = self.config
         n, k = cfg.n, cfg.normalize
-        free = free_indices(n, k)
         out: dict[str, Any] = {
             "n": n,
             "normalize": k,
-            "coefficients": free.tolist(),
+            "coefficients": [i for i in range(n) if i != k],      # free_indices(n, k)
             "effective_samples": float(self._weight),
             "lower": None, "upper": None, "center": None,
             "box_volume": None, "simplex_volume": None, "vertices": None,
@@ -429,11 +428,12 @@ class Frisch(Estimator):
             out.update(ready=False, reason=f"an OLS solution has coefficient {k} equal to 0: "
                                            "the simplex is unbounded", flags=flags)
             return out
+        lower, upper = fs.lower.tolist(), fs.upper.tolist()
         out.update(
             ready=True,
-            lower=fs.lower.tolist(),
-            upper=fs.upper.tolist(),
-            center=(0.5 * (fs.lower + fs.upper)).tolist(),
+            lower=lower,
+            upper=upper,
+            center=[0.5 * (lo + hi) for lo, hi in zip(lower, upper, strict=True)],
             box_volume=fs.box_volume,
         )
         if flags:
