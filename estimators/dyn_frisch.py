@@ -42,6 +42,20 @@ from scipy.optimize import minimize, minimize_scalar
 
 from .dyn_moments import Layout
 
+try:  # the LAPACK gufuncs behind numpy.linalg, without the ~10 us wrapper of each call
+    from numpy.linalg import _umath_linalg as _lapack
+
+    def _eigh_raw(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return _lapack.eigh_lo(a, signature="d->dd")
+
+    def _eigvalsh_raw(a: np.ndarray) -> np.ndarray:
+        return _lapack.eigvalsh_lo(a, signature="d->d")
+
+    def _solve_raw(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return _lapack.solve(a, b, signature="dd->d")
+except (ImportError, AttributeError):  # pragma: no cover - other numpy layouts
+    _eigh_raw, _eigvalsh_raw, _solve_raw = np.linalg.eigh, np.linalg.eigvalsh, np.linalg.solve
+
 CRITERIA = ("yule-walker", "covariance-matching", "shifted-relation")
 SINGULAR_RTOL = 1e-11
 GRID = 25
@@ -128,6 +142,7 @@ class FrischProblem:
             self._fu = self.syu @ self._qu
         self.sigma_y_max = max(_lmin(self.sy - self.syu @ np.linalg.solve(self.su, self.syu.T)),
                                0.0)                                          # eq. 50b
+        self._one_point_setup()
         if m == 1:
             self.sigma_u_max = np.array([max(_lmin(cuy), 0.0)])              # eq. 50a
         else:
@@ -270,6 +285,109 @@ class FrischProblem:
             self._s1i = _sym(np.linalg.inv(s1))
         return self._s1i
 
+    # ------------------------------------------------------ one-point path
+    def _one_point_setup(self) -> None:
+        """Invariants of :meth:`_point_one` and :meth:`_sr_cost_one`."""
+        na, nb = self.na, self.nb
+        self._sy1, self._syu1, self._syu_t = self.sy[None], self.syu[None], self.syu.T[None]
+        self._su_flat = self.su.reshape(-1)
+        dst1, dst2 = list(range(na + 1)), list(range(1, na + 2))   # eq. 14, 15
+        for i in range(self.m):
+            off = na + 2 + i * (nb + 1)
+            dst1 += range(off, off + nb)
+            dst2 += range(off + 1, off + nb + 1)
+        self._v_dst = (np.array(dst1, dtype=np.intp), np.array(dst2, dtype=np.intp))
+
+    def _point_one(self, params: np.ndarray) -> tuple[list[float], float, np.ndarray] | None:
+        """:meth:`points` of :meth:`sigma_u_of` for one parameter vector, several inputs.
+
+        Returns ``(sigma_u, sigma_y, thetabar (1, n))`` computed with the same
+        floating-point operations as the stacked path (eq. 17, 16a and the kernel
+        form of 16b), without its stacking overhead: ``D_u`` only touches the
+        diagonal, so ``Sigma_u - D_u`` is a copy with the diagonal reduced (the
+        off-diagonal ``x - 0 * d`` of the stacked form is ``x``); the LAPACK
+        calls and reductions see the same matrices and shapes. None when some
+        intermediate is not finite (the stacked path then decides).
+        """
+        m, nb, p, ny = self.m, self.nb, self.p, self.ny
+        ang = params[:-1]
+        cos, sin = np.cos(ang).tolist(), np.sin(ang).tolist()
+        d = []
+        acc = 1.0
+        for j in range(m - 1):                                  # directions()
+            d.append(acc * cos[j])
+            acc = acc * sin[j]
+        d.append(acc)
+        h = np.sqrt(np.array([v for v in d for _ in range(nb)]))       # t_max()
+        c = h[:, None] * self.cuy_inv * h[None, :]
+        lam = float(_eigvalsh_raw(c)[-1])
+        t = float(params[-1]) * (1.0 / lam)
+        if not math.isfinite(t):
+            return None
+        sigma_u = [t * v for v in d]
+        mm = self._su_flat.copy()
+        mm[::p + 1] -= np.array([v for v in sigma_u for _ in range(nb)])
+        z = _solve_raw(mm.reshape(1, p, p), self._syu_t)       # (1, p, ny)
+        a_mat = self._sy1 - self._syu1 @ z                      # eq. 17
+        evals, evecs = _eigh_raw(0.5 * (a_mat + a_mat.transpose(0, 2, 1)))
+        e0 = float(evals[0, 0])
+        sy = e0 if (e0 >= 0.0 or e0 != e0) else 0.0             # eq. 16a, np.maximum(e0, 0)
+        x = evecs[:, :, 0]
+        x0 = float(x[0, 0])
+        abar = x / (1.0 if x0 == 0.0 else x0)
+        tbar = np.empty((1, ny + p))
+        tbar[:, :ny] = abar
+        tbar[0, 0] = 1.0
+        tbar[:, ny:] = -np.einsum("gpi,gi->gp", z, abar)
+        return sigma_u, sy, tbar
+
+    def _sr_cost_one(self, sigma_u: list[float], sy: float, tb: np.ndarray) -> float | None:
+        """:meth:`_sr_cost` for one point, the same operations (None: not finite)."""
+        na, nb = self.na, self.nb
+        s1 = self.blocks.sbar1
+        d1 = [sy] * (na + 2)
+        for v in sigma_u:
+            d1 += [v] * (nb + 1)                                 # Dbar_{n+1}(P')
+        d1a = np.array(d1)
+        h = np.sqrt(d1a)
+        c = h[:, None] * self._s1_inv() * h[None, :]
+        lam = float(_eigvalsh_raw(0.5 * (c + c.T))[-1])
+        scale = 1.0 / lam if lam > 0 else 0.0                   # P'' = scale * P'
+        if not (math.isfinite(scale) and math.isfinite(sy)):
+            return None
+        size = s1.shape[0]
+        v = np.zeros((2, size))
+        dst1, dst2 = self._v_dst
+        v[0, dst1] = tb[0]                                       # eq. 14
+        v[1, dst2] = tb[0]                                       # eq. 15
+        shat = s1.copy()
+        shat.reshape(-1)[::size + 1] -= scale * d1a
+        shat = shat[None]
+        v1, v2 = v[0:1], v[1:2]
+        return float(np.einsum("gi,gij,gj->g", v1, shat, v1)[0]
+                     + np.einsum("gi,gij,gj->g", v2, shat, v2)[0])  # eq. 17
+
+    def _value(self, criterion: str, params: np.ndarray) -> float:
+        """The criterion at one parameter vector, as :meth:`evaluate` computes it."""
+        one = self._point_one(params) if self.m > 1 else None
+        if one is not None or self.m == 1:
+            v = None
+            if one is not None and criterion == "shifted-relation":
+                v = self._sr_cost_one(*one)
+            if v is None:
+                if one is None:
+                    pts = self.points(self.sigma_u_of(params.reshape(1, self.m)))
+                else:
+                    su, sy, tb = one
+                    pts = {"sigma_u": np.array([su]), "sigma_y": np.array([sy]),
+                           "theta": tb[:, 1:], "thetabar": tb}
+                v = float(self.cost(criterion, pts)[0])
+            if math.isfinite(v):
+                return v
+        # something was not finite: the stacked path decides (it raises where it raised)
+        cost, _ = self.evaluate(criterion, params.reshape(1, self.m))
+        return float(cost[0])
+
     # ---------------------------------------------------------------- search
     def evaluate(self, criterion: str, params: np.ndarray, eq16b: bool = False
                  ) -> tuple[np.ndarray, dict]:
@@ -291,9 +409,8 @@ class FrischProblem:
         x_best, j_best = grid[best].copy(), float(costs[best])
 
         def f(x: np.ndarray) -> float:
-            c, _ = self.evaluate(criterion, np.asarray(x, dtype=np.float64).reshape(1, m))
-            v = float(c[0])
-            return v if np.isfinite(v) else np.inf
+            v = self._value(criterion, np.asarray(x, dtype=np.float64).reshape(m))
+            return v if math.isfinite(v) else np.inf
 
         if m == 1:
             lo = float(grid[max(best - 1, 0), 0])
