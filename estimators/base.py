@@ -126,10 +126,10 @@ class Estimator:
         out.setdefault("ready", True)
         flags = list(out.get("flags", []))
         plain = to_plain(out)
-        bad = _non_finite_paths(plain)
-        for path in bad:
-            _set_path(plain, path, None)
-            flags.append(f"non_finite:{path}")
+        if not _all_finite(plain):          # rare: find and null the offending values
+            for path in _non_finite_paths(plain):
+                _set_path(plain, path, None)
+                flags.append(f"non_finite:{path}")
         if flags:
             plain["flags"] = flags
         return plain
@@ -251,6 +251,13 @@ def check_choice(param: str, value: Any, choices: tuple[str, ...]) -> str:
 
 def to_plain(obj: Any) -> Any:
     """numpy scalars/arrays, tuples and nested containers -> plain Python."""
+    t = type(obj)
+    if t is float or t is int or t is str or t is bool or obj is None:   # the common case
+        return obj
+    if t is list:
+        return [to_plain(v) for v in obj]
+    if t is np.ndarray:
+        return obj.tolist()
     if isinstance(obj, dict):
         return {str(k): to_plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -264,6 +271,33 @@ def to_plain(obj: Any) -> Any:
     if isinstance(obj, np.floating):
         return float(obj)
     return obj
+
+
+def _all_finite(obj: Any) -> bool:
+    """Fast check that a plain tree holds no NaN/Inf.
+
+    A list of numbers is summed in C: a NaN or Inf makes the sum non-finite. A
+    huge but finite list can overflow to Inf, which only sends the caller to
+    the exact per-value check.
+    """
+    t = type(obj)
+    if t is float:
+        return obj - obj == 0.0
+    if t is dict:
+        for v in obj.values():
+            if not _all_finite(v):
+                return False
+        return True
+    if t is list:
+        try:
+            total = sum(obj)
+        except TypeError:                   # nested lists, strings, None
+            for v in obj:
+                if not _all_finite(v):
+                    return False
+            return True
+        return type(total) is not float or total - total == 0.0
+    return True
 
 
 def _non_finite_paths(obj: Any, prefix: str = "") -> list[str]:
