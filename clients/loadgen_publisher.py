@@ -32,6 +32,7 @@ from .loadgen_stats import Decimator
 
 _SEQ = struct.Struct(">Q")
 BURST = 256                 # messages between two clock reads when unpaced
+PACE_TICK = 0.001           # seconds: the pacing granularity of --rate
 MATCH_TIMEOUT = 10.0        # seconds to wait for a subscriber to match every publisher
 
 
@@ -120,7 +121,9 @@ def run_loop(pubs: list[Any], ring: PayloadRing, seqs: list[int], *, rate: float
         if rate > 0:
             due = int((now - t0) * rate) + 1 - sent
             if due <= 0:
-                sleep(min((sent - (now - t0) * rate) / rate, 0.002))
+                # ahead of schedule: sleep at least PACE_TICK, then send what fell due as
+                # one burst (fine-grained sleeps cost more CPU than the puts themselves)
+                sleep(max(PACE_TICK, min((sent - (now - t0) * rate) / rate, 0.01)))
                 continue
             burst = min(due, BURST, max_messages - sent)
         else:

@@ -15,9 +15,11 @@ Patches (comma-separated in FRISCH_PATCH):
 
 ``poll``    the zenoh callback only appends; the worker sleeps 0.5 ms when the
             queue is empty instead of waiting on an Event (no Event.set per message)
-``si``      sys.setswitchinterval(0.0005)
+``si``      sys.setswitchinterval(FRISCH_SI or 0.0005)
 ``ke``      matching() keeps one zenoh.KeyExpr per session instead of building
             one per session per query
+``yield``   (with poll) the worker takes at most FRISCH_CHUNK (512) messages per
+            pass and calls time.sleep(0) between passes
 ``lean``    parse(): one combined check on the common raw-bytes message, the
             full validation only to word the error of a message that fails it
 ``qbytes``  estimate queries never compute an estimate: each session's reply
@@ -64,7 +66,9 @@ def patch(names: set[str]) -> None:
     import wire
 
     if "si" in names:
-        sys.setswitchinterval(0.0005)
+        sys.setswitchinterval(float(os.environ.get("FRISCH_SI", "0.0005")))
+    chunk = int(os.environ.get("FRISCH_CHUNK", "512" if "yield" in names else "0")) \
+        or ing.MAX_DRAIN
     if "poll" in names:
         def submit(self, key: str, payload: bytes) -> None:
             self.bytes_in += len(payload)
@@ -84,7 +88,7 @@ def patch(names: set[str]) -> None:
                         return
                     time.sleep(0.0005)                    # poll: batches form meanwhile
                     continue
-                batch = [q.popleft() for _ in range(min(len(q), ing.MAX_DRAIN))]
+                batch = [q.popleft() for _ in range(min(len(q), chunk))]
                 t0 = time.perf_counter()
                 try:
                     self.process(batch)
@@ -93,6 +97,8 @@ def patch(names: set[str]) -> None:
                 self.busy_seconds += time.perf_counter() - t0
                 self.passes += 1
                 self.bytes_out += sum(len(p) for _, p in batch)
+                if "yield" in names:
+                    time.sleep(0)                         # let a waiting query take the GIL
         ing.IngestWorker._run = _run
     if "lean" in names:
         import msgpack
