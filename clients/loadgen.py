@@ -105,7 +105,8 @@ class Watchers:
     latency; all of them count what they receive.
     """
 
-    def __init__(self, n: int, endpoint: str, key: str, pub_ids: set[str]) -> None:
+    def __init__(self, n: int, endpoint: str, key: str, pub_ids: set[str],
+                 config_file: str | None = None) -> None:
         from .loadgen_publisher import _open
 
         self.sessions: list[Any] = []
@@ -116,7 +117,7 @@ class Watchers:
         self.decode_errors = 0
         mono = time.monotonic
         for i in range(n):
-            z = _open(endpoint, "client")
+            z = _open(endpoint, "client", config_file)
             self.sessions.append(z)
             if i == 0:
                 self.subs.append(z.declare_subscriber(key, self._record(mono)))
@@ -221,6 +222,8 @@ class LoadGen:
         self.daemon: SpawnedDaemon | None = None
         self.client: Client | None = None
         self.endpoint = args.connect
+        # --zenoh-config: the config a secured running daemon needs (not for a spawned one)
+        self.zconf = None if args.spawn_daemon else (getattr(args, "zenoh_config", None) or None)
         self.probe: ProcProbe | None = None
         self.out: dict[str, Any] = {}
         self.names: list[str] = []
@@ -300,7 +303,8 @@ class LoadGen:
             status = self.daemon.wait_ready(self.client)
             pid, how = self.daemon.pid, "spawned"
         else:
-            self.client = connect(self.endpoint, a.prefix, a.timeout, wait=2.0)
+            self.client = connect(self.endpoint, a.prefix, a.timeout, wait=2.0,
+                                  config_file=self.zconf)
             daemons = self.client.status()
             if not daemons:
                 raise LoadgenError(f"no daemon answered at {self.endpoint} (prefix "
@@ -349,6 +353,7 @@ class LoadGen:
         per_max = max(1, -(-a.max_messages // a.publishers))
         return [{
             "endpoint": endpoint, "prefix": a.prefix, "names": names,
+            "zenoh_config": self.zconf if endpoint == self.endpoint else None,
             "pub_id": f"lg-{self.run_id}-{tag}{k}", "kind": a.kind, "config": self.config,
             "rows": a.rows, "rate": per_rate, "max_messages": per_max, "seed": a.seed + k,
             # made here, so that workers need not import the estimators (seconds each)
@@ -376,7 +381,7 @@ class LoadGen:
         if a.watchers:
             watchers = Watchers(a.watchers, self.endpoint,
                                 wire.channel_key(a.prefix, f"{self.name_prefix}/**", "estimate"),
-                                pub_ids)
+                                pub_ids, self.zconf)
         n_workers = len(specs) + (1 if a.query_rate > 0 else 0)
         with Pool(n_workers) as pool:
             try:
@@ -388,7 +393,7 @@ class LoadGen:
                     target = self.names[0] if a.query_target == "one" else \
                         f"{self.name_prefix}/**"
                     query = pool.start("querier", query_main, {
-                        "endpoint": self.endpoint,
+                        "endpoint": self.endpoint, "zenoh_config": self.zconf,
                         "key": wire.channel_key(a.prefix, target, "estimate"),
                         "expected": 1 if a.query_target == "one" else len(self.names),
                         "rate": a.query_rate, "timeout": a.timeout})

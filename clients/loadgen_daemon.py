@@ -112,12 +112,14 @@ class SpawnedDaemon:
         return self.proc.returncode
 
 
-def connect(endpoint: str, prefix: str, timeout: float, wait: float = 15.0) -> Client:
-    """A client session; retries while a just-spawned daemon is still binding its port."""
+def connect(endpoint: str, prefix: str, timeout: float, wait: float = 15.0,
+            config_file: str | None = None) -> Client:
+    """A client session; retries while a daemon is still binding its port."""
     deadline = time.monotonic() + wait
     while True:
         try:
-            return Client(endpoint, prefix=prefix, timeout=timeout)
+            return Client(endpoint, prefix=prefix, timeout=timeout,
+                          zenoh_config_file=config_file)
         except Exception:
             if time.monotonic() > deadline:
                 raise

@@ -79,10 +79,11 @@ def make_data(kind: str, config: dict[str, Any], n_rows: int, seed: int) -> np.n
     return data
 
 
-def _open(endpoint: str, mode: str):
+def _open(endpoint: str, mode: str, config_file: str | None = None):
+    """A zenoh session to ``endpoint`` (``config_file``: a zenoh config to start from)."""
     import zenoh
 
-    conf = zenoh.Config()
+    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     conf.insert_json5("scouting/multicast/enabled", "false")
@@ -157,7 +158,7 @@ def publisher_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: 
         if data is None:
             data = make_data(spec["kind"], spec["config"], ring_rows(rows), int(spec["seed"]))
         ring = PayloadRing(data, rows, spec["pub_id"])
-        session = _open(spec["endpoint"], spec.get("mode", "client"))
+        session = _open(spec["endpoint"], spec.get("mode", "client"), spec.get("zenoh_config"))
         pubs = [session.declare_publisher(wire.channel_key(spec["prefix"], name, "samples"),
                                           congestion_control=zenoh.CongestionControl.BLOCK)
                 for name in names]

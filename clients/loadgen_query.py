@@ -37,7 +37,7 @@ def query_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: int 
     try:
         import zenoh
 
-        session = _open(spec["endpoint"], spec.get("mode", "client"))
+        session = _open(spec["endpoint"], spec.get("mode", "client"), spec.get("zenoh_config"))
         querier = session.declare_querier(spec["key"], consolidation=zenoh.ConsolidationMode.NONE,
                                           timeout=float(spec["timeout"]))
         wait_until = time.monotonic() + 10.0
