@@ -35,6 +35,10 @@ if TYPE_CHECKING:
     from .session import Session
 
 MAX_DRAIN = 20_000          # messages taken per pass: bounds the latency of a pass
+SMALL_PASS = 1000           # fewer queued than this: wait (up to MAX_WAIT) for more
+MAX_WAIT = 0.005            # seconds a pass may be delayed to gather a bigger batch
+POLL = 0.0005               # seconds
+IDLE_AFTER = 0.1            # seconds without messages before sleeping on the event
 MAX_GROUP_ROWS = 200_000    # rows joined into one update
 
 
@@ -53,6 +57,18 @@ def parse(payload: bytes, max_rows: int, max_cols: int) -> Message:
         msg = msgpack.unpackb(payload, raw=False, strict_map_key=False)
     except Exception as exc:
         raise wire.WireError("bad_payload", f"not valid msgpack: {exc}") from None
+    # fast path: the raw form as the clients send it, every field well-formed
+    if type(msg) is dict and len(msg) == 5:
+        data = msg.get("data")
+        shape = msg.get("shape")
+        pub = msg.get("pub")
+        seq = msg.get("seq")
+        if (type(data) is bytes and type(shape) is list and len(shape) == 2
+                and type(pub) is str and type(seq) is int and seq >= 0 and msg.get("v") == 1):
+            r, c = shape
+            if (type(r) is int and type(c) is int and 0 <= r <= max_rows and 0 <= c <= max_cols
+                    and len(data) == 8 * r * c):
+                return Message(None, data, r, c, pub, seq, len(payload))
     if type(msg) is not dict:
         raise wire.WireError("bad_payload", "samples message must be a map")
     if msg.get("v", 1) != wire.VERSION:
@@ -135,15 +151,33 @@ class IngestWorker:
 
     def _run(self) -> None:
         q = self.queue
+        idle_since = time.monotonic()
         while True:
+            if len(q) < SMALL_PASS and not self._stop.is_set():
+                # Under load, let messages accumulate for a moment: bigger groups per
+                # session (one update each) and the GIL free for the zenoh callback.
+                # Poll while recently busy; past IDLE_AFTER, sleep on the event, which
+                # submit() then sets (an Event.set per message costs ~0.7 us).
+                now = time.monotonic()
+                if q:
+                    idle_since = now
+                if now - idle_since < IDLE_AFTER:
+                    deadline = now + MAX_WAIT
+                    while len(q) < SMALL_PASS and time.monotonic() < deadline:
+                        time.sleep(POLL)
+                    if not q:
+                        continue
+                else:
+                    self._idle = True
+                    if not q:                       # re-check after announcing idleness
+                        self._wake.wait(0.05)
+                    self._idle = False
+                    self._wake.clear()
+                    if not q:
+                        continue
             if not q:
                 if self._stop.is_set():
                     return
-                self._idle = True
-                if not q:                       # re-check after announcing idleness
-                    self._wake.wait(0.05)
-                self._idle = False
-                self._wake.clear()
                 continue
             n = min(len(q), MAX_DRAIN)
             batch = [q.popleft() for _ in range(n)]
