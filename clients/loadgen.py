@@ -315,6 +315,7 @@ class LoadGen:
         self.probe = ProcProbe(pid) if pid is not None else None
         self.out.update(endpoint=self.endpoint, daemon_id=status.get("id"), daemon_pid=pid,
                         daemon_pid_source=how)
+        self.daemon_id = status.get("id")
 
     def _rss(self) -> dict[str, float | None]:
         return self.probe.memory_mb() if self.probe else {"rss": None, "hwm": None}
@@ -410,12 +411,14 @@ class LoadGen:
                 pool.go(t0, deadline)
                 time.sleep(max(0.0, t0 - time.monotonic()))
                 meter.start()
+                ingest0 = self._ingest_counters()
                 pool.collect(pubs, timeout=a.duration + 60.0,
                              tick=lambda: self._tick(pool, t0, "load", len(pubs)))
                 self.progress.finish()
                 self._publish_figures([w.result for w in pubs if w.result], t0)
                 self._drain(t0)
                 self.out["daemon_cpu_percent"] = meter.stop()
+                self._ingest_figures(ingest0, self._ingest_counters())
                 mem = self._rss()
                 self.out["daemon_rss_mb"] = mem["rss"]
                 self.out["daemon_rss_peak_mb"] = mem["hwm"]
@@ -427,6 +430,28 @@ class LoadGen:
             finally:
                 if watchers is not None:
                     watchers.close()
+
+    def _ingest_counters(self) -> dict[str, Any] | None:
+        """The daemon's ingest counters from its status, when it reports them."""
+        assert self.client is not None
+        try:
+            for st in self.client.request(wire.daemon_key(self.a.prefix, str(self.daemon_id),
+                                                          "status"), timeout=self.a.timeout):
+                if isinstance(st.get("ingest"), dict):
+                    return {"messages": st["counters"]["messages"], **st["ingest"]}
+        except (FrischError, KeyError, TypeError):
+            pass
+        return None
+
+    def _ingest_figures(self, c0: dict[str, Any] | None, c1: dict[str, Any] | None) -> None:
+        if not c0 or not c1:
+            return
+        passes = c1.get("passes", 0) - c0.get("passes", 0)
+        msgs = c1.get("messages", 0) - c0.get("messages", 0)
+        self.out.update(
+            daemon_messages_per_pass=msgs / passes if passes > 0 else None,
+            daemon_backpressure_waits=c1.get("backpressure_waits", 0)
+            - c0.get("backpressure_waits", 0))
 
     def _publish_figures(self, results: list[dict[str, Any]], t0: float) -> None:
         rows = self.a.rows
