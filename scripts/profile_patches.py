@@ -2,26 +2,21 @@
 """A/B measurements of proposed daemon hot-path changes, applied as monkeypatches.
 
 An experiment harness, not a product. It patches today's ``service``
-internals (IngestWorker, Daemon.matching, Daemon._on_estimate) to measure
-proposals before they are written properly. When the service changes, update
-it or delete it.
+internals (Daemon.matching, Daemon._on_estimate) to measure proposals before
+they are written properly. When the service changes, update it or delete it.
+(The ingest patches measured here first, poll-instead-of-Event and the lean
+parse, are in the service since 68d98be and were removed from this file.)
 
     # run a patched daemon (what --daemon-cmd of profile_daemon.py can start)
-    FRISCH_PATCH=poll,lean .venv/bin/python scripts/profile_patches.py daemon --listen ...
+    FRISCH_PATCH=qbytes,ke .venv/bin/python scripts/profile_patches.py daemon --listen ...
     # interleaved A/B runs of one scenario, variants separated by '/' ('' = unpatched)
     .venv/bin/python scripts/profile_patches.py ab wild "/qbytes,ke" --repeat 3
 
 Patches (comma-separated in FRISCH_PATCH):
 
-``poll``    the zenoh callback only appends; the worker sleeps 0.5 ms when the
-            queue is empty instead of waiting on an Event (no Event.set per message)
-``si``      sys.setswitchinterval(FRISCH_SI or 0.0005)
 ``ke``      matching() keeps one zenoh.KeyExpr per session instead of building
             one per session per query
-``yield``   (with poll) the worker takes at most FRISCH_CHUNK (512) messages per
-            pass and calls time.sleep(0) between passes
-``lean``    parse(): one combined check on the common raw-bytes message, the
-            full validation only to word the error of a message that fails it
+``si``      sys.setswitchinterval(FRISCH_SI or 0.0005)
 ``qbytes``  estimate queries never compute an estimate: each session's reply
             bytes are encoded once per version from the last computed estimate
             (fresh within one publish interval) and reused
@@ -62,68 +57,10 @@ def patch(names: set[str]) -> None:
     import zenoh
 
     import service.daemon as dm
-    import service.ingest as ing
     import wire
 
     if "si" in names:
         sys.setswitchinterval(float(os.environ.get("FRISCH_SI", "0.0005")))
-    chunk = int(os.environ.get("FRISCH_CHUNK", "512" if "yield" in names else "0")) \
-        or ing.MAX_DRAIN
-    if "poll" in names:
-        def submit(self, key: str, payload: bytes) -> None:
-            self.bytes_in += len(payload)
-            self.queue.append((key, payload))             # no Event.set per message
-            if self.bytes_in - self.bytes_out > self.max_pending_bytes:
-                self.waits += 1
-                while (self.bytes_in - self.bytes_out > self.max_pending_bytes
-                       and not self._stop.is_set()):
-                    time.sleep(0.001)
-        ing.IngestWorker.submit = submit
-
-        def _run(self) -> None:
-            q = self.queue
-            while True:
-                if not q:
-                    if self._stop.is_set():
-                        return
-                    time.sleep(0.0005)                    # poll: batches form meanwhile
-                    continue
-                batch = [q.popleft() for _ in range(min(len(q), chunk))]
-                t0 = time.perf_counter()
-                try:
-                    self.process(batch)
-                except Exception:
-                    self.daemon._count_error("internal")
-                self.busy_seconds += time.perf_counter() - t0
-                self.passes += 1
-                self.bytes_out += sum(len(p) for _, p in batch)
-                if "yield" in names:
-                    time.sleep(0)                         # let a waiting query take the GIL
-        ing.IngestWorker._run = _run
-    if "lean" in names:
-        import msgpack
-
-        full_parse = ing.parse
-        unpackb = msgpack.unpackb
-        Message = ing.Message
-
-        def parse(payload: bytes, max_rows: int, max_cols: int):
-            try:
-                msg = unpackb(payload)
-                data = msg["data"]
-                r, c = msg["shape"]
-            except Exception:
-                return full_parse(payload, max_rows, max_cols)     # the precise error
-            pub = msg.get("pub")
-            seq = msg.get("seq")
-            if (type(data) is bytes and type(r) is int and type(c) is int
-                    and 0 <= r <= max_rows and 0 <= c <= max_cols and len(data) == 8 * r * c
-                    and (pub is None or type(pub) is str)
-                    and (seq is None or (type(seq) is int and seq >= 0))
-                    and msg.get("v", 1) == wire.VERSION):
-                return Message(None, data, r, c, pub, seq, len(payload))
-            return full_parse(payload, max_rows, max_cols)
-        ing.parse = parse
     if "ke" in names:
         cache: dict[tuple[str, str], Any] = {}
 
