@@ -239,11 +239,20 @@ class Daemon:
         if found is not None and found[1] == channel and not any(c in found[0] for c in "*$"):
             s = self.sessions.get(found[0])
             return [s] if s is not None else []
-        qke = zenoh.KeyExpr(key_expr)
         with self._reg_lock:
             candidates = list(self.sessions.values())
-        return [s for s in candidates
-                if qke.intersects(zenoh.KeyExpr(wire.channel_key(self.prefix, s.name, channel)))]
+        if key_expr == wire.channel_key(self.prefix, "**", channel):
+            return candidates                           # every session: no matching needed
+        qke = zenoh.KeyExpr(key_expr)
+        out = []
+        for s in candidates:
+            ke = s.keyexprs.get(channel)
+            if ke is None:
+                ke = s.keyexprs[channel] = zenoh.KeyExpr(
+                    wire.channel_key(self.prefix, s.name, channel))
+            if qke.intersects(ke):
+                out.append(s)
+        return out
 
     # ================================================================ samples
     def _on_samples(self, sample: zenoh.Sample) -> None:
@@ -403,8 +412,9 @@ class Daemon:
                 params = query.parameters
                 history = _int_param(params, "history", 0)
                 for sess in self.matching(key, "estimate"):
-                    body = self.estimate_body(sess, history=history)
-                    self._reply(query, sess.name, "estimate", body)
+                    payload = (wire.encode(self.estimate_body(sess, history=history)) if history
+                               else self.estimate_payload(sess))
+                    query.reply(wire.channel_key(self.prefix, sess.name, "estimate"), payload)
             except DaemonError as exc:
                 self._reply_err(query, exc.code, exc.message)
             except Exception as exc:
@@ -412,6 +422,20 @@ class Daemon:
                 logs.log("internal_error", "error", code="internal", message=repr(exc),
                          trace=traceback.format_exc(limit=3))
                 self._reply_err(query, "internal", repr(exc))
+
+    def estimate_payload(self, sess: Session) -> bytes:
+        """The encoded estimate reply, re-encoded only when the session changed.
+
+        A wildcard get over 1000 quiet sessions then costs 1000 replies, not
+        1000 estimate copies and encodings. ``time`` is when the reply was built.
+        """
+        tag = sess.tag()                 # read before building: the cache is never staler
+        cached = sess.reply_cache
+        if cached is not None and cached[0] == tag:
+            return cached[1]
+        payload = wire.encode(self.estimate_body(sess))
+        sess.reply_cache = (tag, payload)
+        return payload
 
     def estimate_body(self, sess: Session, history: int = 0) -> dict[str, Any]:
         est = sess.current_estimate()
@@ -475,14 +499,16 @@ class Daemon:
                     continue
                 sess.last_publish = t0
                 try:
+                    tag = sess.tag()
                     body = self.estimate_body(sess)
                     sess.published_version = body["estimate"]["stream"]["version"]
                     if self.cfg.history:
                         with sess.lock:
                             sess.history.append({"time": body["time"],
                                                  "estimate": _without_stream(body["estimate"])})
-                    z.put(wire.channel_key(self.prefix, sess.name, "estimate"),
-                          wire.encode(body))
+                    payload = wire.encode(body)
+                    sess.reply_cache = (tag, payload)
+                    z.put(wire.channel_key(self.prefix, sess.name, "estimate"), payload)
                     self.counters["publications"] += 1
                     if sess.last_update > 0:
                         lag = max(lag, body["time"] - sess.last_update)

@@ -23,6 +23,7 @@ class Session:
         "name", "kind", "estimator", "lock", "created", "version", "published_version",
         "last_publish", "_cache", "_cache_version", "history", "stream", "publishers",
         "errors", "last_update", "max_publishers", "state_bytes", "estimate_cost",
+        "keyexprs", "reply_cache",
     )
 
     def __init__(self, name: str, estimator: estimators.Estimator, *, history: int = 100,
@@ -49,6 +50,8 @@ class Session:
         self.last_update = 0.0
         self.max_publishers = max_publishers
         self.estimate_cost = 0.0       # seconds the last estimate() took
+        self.keyexprs: dict[str, Any] = {}   # channel -> zenoh.KeyExpr (daemon's cache)
+        self.reply_cache: tuple | None = None  # (stream tag, encoded estimate reply)
         self.state_bytes = 0           # estimator state size at creation (limits)
 
     # ------------------------------------------------------------------ ingest
@@ -109,6 +112,11 @@ class Session:
             self.version += 1
             self.last_update = time.time()
             return rows.shape[0], None
+
+    def tag(self) -> tuple[int, int, int]:
+        """Changes whenever anything in an estimate reply would (batches, messages, errors)."""
+        st = self.stream
+        return self.version, st["messages"], st["errors"]
 
     def record_error(self, code: str) -> None:
         """Count a bad message (call with the lock held)."""
