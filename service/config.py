@@ -32,7 +32,7 @@ class Limits:
     max_window_cells: int = 10_000_000     # window length m times row width n
     max_state_bytes: int = 64 * 1024 * 1024          # one session's estimator state
     max_total_state_bytes: int = 2 * 1024 * 1024 * 1024  # all sessions together
-    max_pending_bytes: int = 256 * 1024 * 1024    # sample payloads queued for the ingest worker
+    max_pending_bytes: int = 32 * 1024 * 1024     # sample payloads queued for the ingest worker
 
     def validate(self) -> None:
         for f in dataclasses.fields(self):
@@ -59,6 +59,7 @@ class DaemonConfig:
     zenoh_config_file: str = ""
     multicast_scouting: bool = False
     demo: bool = False
+    switch_interval: float = 0.0005  # seconds: CPython GIL switch interval (default 0.005)
     limits: Limits = dataclasses.field(default_factory=Limits)
 
     def validate(self) -> None:
@@ -81,6 +82,8 @@ class DaemonConfig:
             if not ke or ke.startswith("/") or ke.endswith("/") or "@" in ke:
                 raise ValueError(f"invalid owns key expression {ke!r} (relative to the prefix, "
                                  "e.g. 'plant-a/**')")
+        if not 0 <= self.switch_interval <= 1:
+            raise ValueError("switch_interval must be in [0, 1] seconds (0: leave CPython's)")
         if self.snapshot_interval < 0:
             raise ValueError("snapshot_interval must be >= 0")
         if self.metrics:

@@ -9,6 +9,9 @@ every session (1000 per-session queryables measured 20x slower here).
 
 from __future__ import annotations
 
+import os
+import socket
+import sys
 import threading
 import time
 import traceback
@@ -78,6 +81,10 @@ class Daemon:
     # ================================================================ lifecycle
     def start(self) -> Daemon:
         logs.set_level(self.cfg.log_level)
+        if self.cfg.switch_interval > 0:
+            # Queries wait for the GIL while the ingest worker runs; CPython's 5 ms
+            # default showed as query p99 of 5-9 ms under load (0.5 ms: ~2 ms).
+            sys.setswitchinterval(self.cfg.switch_interval)
         for hook in self.hooks_before_start:
             hook(self)
         z = zenoh.open(self.cfg.zenoh_config())
@@ -456,6 +463,7 @@ class Daemon:
         return {
             "v": wire.VERSION, "id": self.cfg.id, "mode": self.cfg.mode, "prefix": self.prefix,
             "owns": list(self.cfg.owns), "uptime": now - self.started, "sessions": n_sessions,
+            "pid": os.getpid(), "host": socket.gethostname(),
             "counters": dict(self.counters), "error_codes": dict(self.error_codes),
             "limits": self.cfg.to_dict()["limits"], "time": now,
             **self._status_extras(),
@@ -485,7 +493,10 @@ class Daemon:
     def _publish_loop(self) -> None:
         interval = max(self.cfg.publish_interval, 1.0 / self.cfg.limits.max_publish_rate)
         z = self.zsession
-        while not self._stop.wait(interval):
+        wait = interval
+        while not self._stop.wait(wait):
+            # budget: a publication pass takes at most ~10% of the daemon's time
+            wait = max(interval, 9 * self.publish_cycle)
             with self._reg_lock:
                 sessions = list(self.sessions.values())
             t0 = time.time()

@@ -38,6 +38,7 @@ MAX_DRAIN = 20_000          # messages taken per pass: bounds the latency of a p
 SMALL_PASS = 1000           # fewer queued than this: wait (up to MAX_WAIT) for more
 MAX_WAIT = 0.005            # seconds a pass may be delayed to gather a bigger batch
 POLL = 0.0005               # seconds
+YIELD_EVERY = 0.0003        # seconds of work in a pass between GIL yields (query latency)
 IDLE_AFTER = 0.1            # seconds without messages before sleeping on the event
 MAX_GROUP_ROWS = 200_000    # rows joined into one update
 
@@ -200,7 +201,13 @@ class IngestWorker:
         groups: dict[Session, list[Message]] = {}
         counters = d.counters
         counters["messages"] += len(batch)
-        for key, payload in batch:
+        last_yield = time.perf_counter()
+        for i, (key, payload) in enumerate(batch):
+            if not i & 127:
+                now = time.perf_counter()
+                if now - last_yield > YIELD_EVERY:
+                    time.sleep(0)      # let a waiting query thread take the GIL
+                    last_yield = now
             sess = by_key.get(key)
             if sess is None:
                 d.unknown_samples(key)
@@ -222,6 +229,10 @@ class IngestWorker:
             else:
                 group.append(m)
         for sess, msgs in groups.items():
+            now = time.perf_counter()
+            if now - last_yield > YIELD_EVERY:
+                time.sleep(0)          # let a waiting query thread take the GIL
+                last_yield = now
             accepted, failures = apply_group(sess, msgs)
             counters["samples"] += accepted
             for code, count, rows in failures:

@@ -120,5 +120,7 @@ def test_loadgen_create_only_against_a_running_daemon_cleans_up(daemon) -> None:
     r = _run("--connect", proc.endpoint, "--create-only", "--sessions", "30",
              "--name-prefix", "lg-test")
     assert r["sessions"] == 30 and _finite(r["create_sessions_per_s"])
-    assert r["daemon_pid"] is None and r["daemon_pid_source"]   # test ids carry no pid
+    # the daemon reports its pid and host in its status, so CPU and RSS are measured
+    assert r["daemon_pid"] == proc.proc.pid and r["daemon_pid_source"]
+    assert _finite(r["daemon_rss_mb"])
     assert client.list("lg-test/**") == {}                        # deleted at the end
