@@ -31,6 +31,7 @@ from .metrics import Metrics
 from .session import Session
 from .snapshot import Snapshotter
 
+PUBLISH_SHARE = 0.2   # at most this fraction of wall time goes to estimate publications
 ORDER_KEYS = ("na", "nb", "n_zeta", "l", "n_inputs", "order", "q")
 WIDTH_KEYS = ("n",)
 WINDOW_KEYS = ("m", "window")
@@ -495,8 +496,8 @@ class Daemon:
         z = self.zsession
         wait = interval
         while not self._stop.wait(wait):
-            # budget: a publication pass takes at most ~10% of the daemon's time
-            wait = max(interval, 9 * self.publish_cycle)
+            # budget: publication passes take at most PUBLISH_SHARE of the daemon's time
+            wait = max(interval, self.publish_cycle * (1 - PUBLISH_SHARE) / PUBLISH_SHARE)
             with self._reg_lock:
                 sessions = list(self.sessions.values())
             t0 = time.time()
