@@ -15,10 +15,8 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Iterator
 from typing import Any
 
-import numpy as np
 import zenoh
 
 import estimators
@@ -27,14 +25,11 @@ import wire
 from . import logs
 from .config import DaemonConfig
 from .ingest import IngestWorker
+from .limits import LimitError, check_config, state_nbytes
 from .metrics import Metrics
+from .publisher import publish_loop
 from .session import Session
 from .snapshot import Snapshotter
-
-PUBLISH_SHARE = 0.2   # at most this fraction of wall time goes to estimate publications
-ORDER_KEYS = ("na", "nb", "n_zeta", "l", "n_inputs", "order", "q")
-WIDTH_KEYS = ("n",)
-WINDOW_KEYS = ("m", "window")
 
 
 class DaemonError(Exception):
@@ -219,27 +214,10 @@ class Daemon:
         return sess
 
     def _check_limits(self, config: dict[str, Any]) -> None:
-        lim = self.cfg.limits
-        if not isinstance(config, dict):
-            raise DaemonError("invalid_config", "config must be a map")
-        for keys, cap, what in ((ORDER_KEYS, lim.max_order, "max_order"),
-                                (WIDTH_KEYS, lim.max_width, "max_width"),
-                                (WINDOW_KEYS, lim.max_window, "max_window")):
-            for k in keys:
-                v = config.get(k)
-                if isinstance(v, (int, float)) and not isinstance(v, bool) and v > cap:
-                    raise DaemonError("limit_exceeded", f"{k}={v} exceeds {what}={cap}")
-        # any other size-like number (a kind this check does not know): bounded too,
-        # so no config can make an estimator allocate without limit
-        for path, v in _numbers(config):
-            if abs(v) > lim.max_config_int:
-                raise DaemonError("limit_exceeded",
-                                  f"{path}={v} exceeds max_config_int={lim.max_config_int}")
-        m, n = config.get("m"), config.get("n")
-        if (isinstance(m, int) and isinstance(n, int) and not isinstance(m, bool)
-                and not isinstance(n, bool) and m * n > lim.max_window_cells):
-            raise DaemonError("limit_exceeded", f"window m*n={m * n} exceeds "
-                                                f"max_window_cells={lim.max_window_cells}")
+        try:
+            check_config(config, self.cfg.limits)
+        except LimitError as exc:
+            raise DaemonError(exc.code, str(exc)) from None
 
     def matching(self, key_expr: str, channel: str) -> list[Session]:
         """Sessions whose ``<prefix>/<name>/@<channel>`` intersects ``key_expr``."""
@@ -492,81 +470,7 @@ class Daemon:
 
     # ================================================================ publish
     def _publish_loop(self) -> None:
-        interval = max(self.cfg.publish_interval, 1.0 / self.cfg.limits.max_publish_rate)
-        z = self.zsession
-        wait = interval
-        while not self._stop.wait(wait):
-            # budget: publication passes take at most PUBLISH_SHARE of the daemon's time
-            wait = max(interval, self.publish_cycle * (1 - PUBLISH_SHARE) / PUBLISH_SHARE)
-            with self._reg_lock:
-                sessions = list(self.sessions.values())
-            t0 = time.time()
-            lag = 0.0
-            for sess in sessions:
-                if sess.version == sess.published_version or self._stop.is_set():
-                    continue
-                # a kind whose estimate is expensive is published less often: its
-                # solve takes at most ~10% of the time between its publications
-                if t0 - sess.last_publish < 10 * sess.estimate_cost:
-                    continue
-                sess.last_publish = t0
-                try:
-                    tag = sess.tag()
-                    body = self.estimate_body(sess)
-                    sess.published_version = body["estimate"]["stream"]["version"]
-                    if self.cfg.history:
-                        with sess.lock:
-                            sess.history.append({"time": body["time"],
-                                                 "estimate": _without_stream(body["estimate"])})
-                    payload = wire.encode(body)
-                    sess.reply_cache = (tag, payload)
-                    z.put(wire.channel_key(self.prefix, sess.name, "estimate"), payload)
-                    self.counters["publications"] += 1
-                    if sess.last_update > 0:
-                        lag = max(lag, body["time"] - sess.last_update)
-                except Exception as exc:
-                    self._count_error("internal")
-                    logs.log("publish_failed", "error", limit_key=(sess.name,),
-                             session=sess.name, code="internal", message=repr(exc))
-            self.publish_lag = lag
-            self.publish_cycle = time.time() - t0
-
-
-def _numbers(obj: Any, path: str = "config", depth: int = 0) -> Iterator[tuple[str, int]]:
-    """Every Python int inside a config (nested maps and lists), with its path."""
-    if depth > 8:
-        raise DaemonError("invalid_config", f"{path}: nested deeper than 8 levels")
-    if isinstance(obj, bool):
-        return
-    if isinstance(obj, int):
-        yield path, obj
-    elif isinstance(obj, dict):
-        for k, v in obj.items():
-            yield from _numbers(v, f"{path}.{k}", depth + 1)
-    elif isinstance(obj, list):
-        for i, v in enumerate(obj):
-            yield from _numbers(v, f"{path}[{i}]", depth + 1)
-
-
-def state_nbytes(obj: Any) -> int:
-    """Approximate memory of an estimator ``state()``: array bytes plus 8 per scalar."""
-    if isinstance(obj, np.ndarray):
-        return int(obj.nbytes)
-    if isinstance(obj, dict):
-        return sum(state_nbytes(v) for v in obj.values()) + 8 * len(obj)
-    if isinstance(obj, (list, tuple)):
-        return sum(state_nbytes(v) for v in obj) + 8
-    if isinstance(obj, (str, bytes)):
-        return len(obj)
-    return 8
-
-
-def _without_stream(est: dict[str, Any]) -> dict[str, Any]:
-    out = dict(est)
-    stream = out.pop("stream", None)
-    if stream:
-        out["stream_samples"] = stream.get("samples")
-    return out
+        publish_loop(self)
 
 
 def _int_param(params: Any, name: str, default: int) -> int:

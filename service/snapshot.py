@@ -186,7 +186,7 @@ class Snapshotter:
             self.restored = {"sessions": 0, "carried": 0, "seconds": 0.0, "file": False}
             logs.log("snapshot_none", path=self.path)
             return self.restored
-        from .daemon import state_nbytes  # (daemon imports this module)
+        from .limits import state_nbytes
 
         doc = read_snapshot(self.path)
         d = self.daemon

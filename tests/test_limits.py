@@ -126,7 +126,7 @@ def test_registry_limits_are_errors_and_leave_nothing_behind() -> None:
 
 
 def test_state_size_limits() -> None:
-    from service.daemon import state_nbytes
+    from service.limits import state_nbytes
 
     size = state_nbytes(estimators.create(KIND, n=2).state()["data"])   # the kind's arrays
     assert size > 100
