@@ -21,6 +21,7 @@ if TYPE_CHECKING:
     from .daemon import Daemon
 
 PUBLISH_SHARE = 0.2   # at most this fraction of wall time goes to estimate publications
+YIELD_EVERY = 0.0003  # seconds of publishing between GIL yields (query latency)
 
 
 def publish_loop(d: Daemon) -> None:
@@ -34,9 +35,14 @@ def publish_loop(d: Daemon) -> None:
             sessions = list(d.sessions.values())
         t0 = time.time()
         lag = 0.0
+        last_yield = time.perf_counter()
         for sess in sessions:
             if sess.version == sess.published_version or d._stop.is_set():
                 continue
+            now = time.perf_counter()
+            if now - last_yield > YIELD_EVERY:
+                time.sleep(0)          # let a waiting query thread take the GIL
+                last_yield = now
             # a kind whose estimate is expensive is published less often: its
             # solve takes at most ~10% of the time between its publications
             if t0 - sess.last_publish < 10 * sess.estimate_cost:
