@@ -35,7 +35,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from scipy.signal import lfilter
@@ -205,7 +205,25 @@ def _u_value(v: np.ndarray, m: int) -> Any:
     return float(arr[0]) if m == 1 else arr.tolist()
 
 
-class _FrischBase(Estimator):
+class _ArxExample:
+    """The example config and data shared by the dynamic kinds: RFS paper eq. 51
+    (MISO: :func:`default_system` with one B and one noise variance per input)."""
+
+    ConfigClass: ClassVar[type[Config]]
+
+    @classmethod
+    def example_config(cls) -> dict[str, Any]:
+        return {"na": 2, "nb": 2}
+
+    @classmethod
+    def simulate(cls, config: dict[str, Any], n_rows: int, rng: np.random.Generator
+                 ) -> np.ndarray:
+        cfg = cls.ConfigClass.from_dict(config)
+        sys_ = default_system(cfg.na, cfg.nb, getattr(cfg, "n_inputs", 1))
+        return arx_rows(n_rows, rng, **sys_)
+
+
+class _FrischBase(_ArxExample, Estimator):
     """Common machinery of ``frisch-dynamic`` and ``rafs``."""
 
     columns = "u, y (one row per time step; MISO: u1..um, y)"
@@ -267,16 +285,6 @@ class _FrischBase(Estimator):
             out["flags"] = flags
         return out
 
-    @classmethod
-    def example_config(cls) -> dict[str, Any]:
-        return {"na": 2, "nb": 2}
-
-    @classmethod
-    def simulate(cls, config: dict[str, Any], n_rows: int, rng: np.random.Generator
-                 ) -> np.ndarray:
-        cfg = cls.ConfigClass.from_dict(config)
-        sys_ = default_system(cfg.na, cfg.nb, getattr(cfg, "n_inputs", 1))
-        return arx_rows(n_rows, rng, **sys_)
 
 
 def _record_state(sol: dict[str, Any] | None) -> dict[str, Any] | None:
@@ -413,7 +421,7 @@ class Rafs(_FrischBase):
 
 
 @register
-class RLS(Estimator):
+class RLS(_ArxExample, Estimator):
     """Normalised-gain recursive least squares (RFS paper eq. 36, forgetting eq. 24-26).
 
     The biased baseline: with noisy inputs and outputs ``theta`` converges to the
@@ -478,16 +486,6 @@ class RLS(Estimator):
         self.core.set_state(data["core"])
         self.hist = np.array(data["hist"], dtype=np.float64).reshape(-1, self.width)
 
-    @classmethod
-    def example_config(cls) -> dict[str, Any]:
-        return {"na": 2, "nb": 2}
-
-    @classmethod
-    def simulate(cls, config: dict[str, Any], n_rows: int, rng: np.random.Generator
-                 ) -> np.ndarray:
-        cfg = cls.ConfigClass.from_dict(config)
-        return arx_rows(n_rows, rng, **default_system(cfg.na, cfg.nb, cfg.n_inputs))
-
 
 @dataclasses.dataclass
 class RfsConfig(Config):
@@ -549,7 +547,7 @@ class RfsConfig(Config):
 
 
 @register
-class RFS(Estimator):
+class RFS(_ArxExample, Estimator):
     """Gradient-based recursive Frisch scheme (RFS paper sections 4.2-4.4, Appendix A).
 
     Bias-compensated RLS (eq. 34-36), conjugate-gradient tracking of
@@ -672,13 +670,3 @@ class RFS(Estimator):
     def _set_state(self, data: dict[str, Any]) -> None:
         self.core.set_state(data["core"])
         self.hist = np.array(data["hist"], dtype=np.float64).reshape(-1, 2)
-
-    @classmethod
-    def example_config(cls) -> dict[str, Any]:
-        return {"na": 2, "nb": 2}
-
-    @classmethod
-    def simulate(cls, config: dict[str, Any], n_rows: int, rng: np.random.Generator
-                 ) -> np.ndarray:
-        cfg = cls.ConfigClass.from_dict(config)
-        return arx_rows(n_rows, rng, **default_system(cfg.na, cfg.nb, 1))
