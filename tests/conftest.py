@@ -2,8 +2,18 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
+from hypothesis import settings
+
+# Property tests are reproducible by default (same examples on every run, like the
+# fixed seeds of the Monte Carlo tests). HYPOTHESIS_PROFILE=explore draws fresh
+# random examples, and many more of them, for a local bug hunt.
+settings.register_profile("ci", derandomize=True, database=None)
+settings.register_profile("explore", max_examples=2000, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 @pytest.fixture

@@ -282,7 +282,9 @@ _values = st.recursive(_scalars, lambda inner: st.one_of(
     max_leaves=20)
 _sample_maps = st.fixed_dictionaries({}, optional={
     "v": st.sampled_from([1, 1, 2, "1"]), "pub": st.one_of(st.text(max_size=5), _scalars),
-    "seq": st.one_of(st.integers(-5, 10**20), _scalars),
+    # msgpack packs integers in [-2**63, 2**64 - 1] only; beyond that packb raises
+    # before the daemon ever sees a payload, so the strategy stops there.
+    "seq": st.one_of(st.integers(-5, 2**64 - 1), _scalars),
     "shape": st.one_of(st.lists(st.integers(-3, 10**13), max_size=3), _values),
     "data": st.one_of(st.binary(max_size=80), _scalars),
     "rows": _values})
