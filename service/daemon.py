@@ -39,6 +39,9 @@ class DaemonError(Exception):
         self.message = message
 
 
+MATCH_CACHE_SIZE = 256     # distinct (key expression, channel) wildcard answers kept
+
+
 class Daemon:
     """The daemon's state and zenoh entities. ``start()``, then ``stop()``."""
 
@@ -49,6 +52,8 @@ class Daemon:
         self.sessions: dict[str, Session] = {}
         self._by_samples_key: dict[str, Session] = {}
         self._reg_lock = threading.RLock()
+        self._generation = 0       # bumps on every add/remove: invalidates _match_cache
+        self._match_cache: dict[tuple[str, str], tuple[int, list[Session]]] = {}
         self._owns = [zenoh.KeyExpr(f"{self.prefix}/{o}") for o in config.owns]
         self.counters: dict[str, Any] = {
             "messages": 0, "samples": 0, "queries": 0, "publications": 0,
@@ -199,6 +204,7 @@ class Daemon:
             sess.state_bytes = size
             self.state_bytes += size
             self.sessions[name] = sess
+            self._generation += 1
             self._by_samples_key[wire.channel_key(self.prefix, name, "samples")] = sess
             self.counters["creates"] += 1
         return sess
@@ -208,6 +214,7 @@ class Daemon:
             sess = self.sessions.pop(name, None)
             if sess is None:
                 raise DaemonError("unknown_session", f"no session {name!r}")
+            self._generation += 1
             self._by_samples_key.pop(wire.channel_key(self.prefix, name, "samples"), None)
             self.state_bytes -= sess.state_bytes
             self.counters["deletes"] += 1
@@ -220,25 +227,41 @@ class Daemon:
             raise DaemonError(exc.code, str(exc)) from None
 
     def matching(self, key_expr: str, channel: str) -> list[Session]:
-        """Sessions whose ``<prefix>/<name>/@<channel>`` intersects ``key_expr``."""
+        """Sessions whose ``<prefix>/<name>/@<channel>`` intersects ``key_expr``.
+
+        A wildcard's answer is cached until a session is added or removed:
+        monitors repeat the same subtree query, and 1000 ``intersects`` calls
+        cost about 0.4 ms. The returned list is shared: do not modify it.
+        """
         found = wire.split_channel_key(self.prefix, key_expr)
         if found is not None and found[1] == channel and not any(c in found[0] for c in "*$"):
             s = self.sessions.get(found[0])
             return [s] if s is not None else []
         with self._reg_lock:
+            generation = self._generation
+            cached = self._match_cache.get((key_expr, channel))
+            if cached is not None and cached[0] == generation:
+                return cached[1]
             candidates = list(self.sessions.values())
         if key_expr == wire.channel_key(self.prefix, "**", channel):
-            return candidates                           # every session: no matching needed
-        qke = zenoh.KeyExpr(key_expr)
-        out = []
-        for s in candidates:
-            ke = s.keyexprs.get(channel)
-            if ke is None:
-                ke = s.keyexprs[channel] = zenoh.KeyExpr(
-                    wire.channel_key(self.prefix, s.name, channel))
-            if qke.intersects(ke):
-                out.append(s)
+            out = candidates                            # every session: no matching needed
+        else:
+            qke = zenoh.KeyExpr(key_expr)
+            out = [s for s in candidates if qke.intersects(self.keyexpr(s, channel))]
+        with self._reg_lock:
+            if generation == self._generation:
+                if len(self._match_cache) >= MATCH_CACHE_SIZE:
+                    self._match_cache.clear()
+                self._match_cache[(key_expr, channel)] = (generation, out)
         return out
+
+    def keyexpr(self, sess: Session, channel: str) -> zenoh.KeyExpr:
+        """``<prefix>/<name>/@<channel>`` as a zenoh key expression, built once per session."""
+        ke = sess.keyexprs.get(channel)
+        if ke is None:
+            ke = sess.keyexprs[channel] = zenoh.KeyExpr(
+                wire.channel_key(self.prefix, sess.name, channel))
+        return ke
 
     # ================================================================ samples
     def _on_samples(self, sample: zenoh.Sample) -> None:
@@ -400,7 +423,7 @@ class Daemon:
                 for sess in self.matching(key, "estimate"):
                     payload = (wire.encode(self.estimate_body(sess, history=history)) if history
                                else self.estimate_payload(sess))
-                    query.reply(wire.channel_key(self.prefix, sess.name, "estimate"), payload)
+                    query.reply(self.keyexpr(sess, "estimate"), payload)
             except DaemonError as exc:
                 self._reply_err(query, exc.code, exc.message)
             except Exception as exc:
@@ -409,17 +432,19 @@ class Daemon:
                          trace=traceback.format_exc(limit=3))
                 self._reply_err(query, "internal", repr(exc))
 
-    def estimate_payload(self, sess: Session) -> bytes:
+    def estimate_payload(self, sess: Session) -> zenoh.ZBytes:
         """The encoded estimate reply, re-encoded only when the session changed.
 
         A wildcard get over 1000 quiet sessions then costs 1000 replies, not
-        1000 estimate copies and encodings. ``time`` is when the reply was built.
+        1000 estimate copies and encodings (and not 1000 copies of the bytes
+        into zenoh: the cache holds a ``ZBytes``). ``time`` is when the reply
+        was built.
         """
         tag = sess.tag()                 # read before building: the cache is never staler
         cached = sess.reply_cache
         if cached is not None and cached[0] == tag:
             return cached[1]
-        payload = wire.encode(self.estimate_body(sess))
+        payload = zenoh.ZBytes(wire.encode(self.estimate_body(sess)))
         sess.reply_cache = (tag, payload)
         return payload
 

@@ -13,6 +13,8 @@ from __future__ import annotations
 import time
 from typing import TYPE_CHECKING, Any
 
+import zenoh
+
 import wire
 
 from . import logs
@@ -56,9 +58,9 @@ def publish_loop(d: Daemon) -> None:
                     with sess.lock:
                         sess.history.append({"time": body["time"],
                                              "estimate": without_stream(body["estimate"])})
-                payload = wire.encode(body)
+                payload = zenoh.ZBytes(wire.encode(body))
                 sess.reply_cache = (tag, payload)
-                z.put(wire.channel_key(d.prefix, sess.name, "estimate"), payload)
+                z.put(d.keyexpr(sess, "estimate"), payload)
                 d.counters["publications"] += 1
                 if sess.last_update > 0:
                     lag = max(lag, body["time"] - sess.last_update)

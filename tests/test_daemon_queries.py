@@ -1,0 +1,66 @@
+"""The daemon's estimate-query path without a network: key matching and reply caches."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import estimators
+import wire
+from service import daemon as daemon_mod
+from service.config import DaemonConfig
+from service.daemon import Daemon
+
+
+def _daemon() -> Daemon:
+    d = Daemon(DaemonConfig(listen=[], id="query-test"))
+    for name in ("plant/a/x", "plant/a/y", "plant/b/x", "other/z"):
+        d.add_session(name, "bbrf", {"n": 3, "m": 20})
+    return d
+
+
+def _names(sessions) -> list[str]:
+    return sorted(s.name for s in sessions)
+
+
+def test_wildcard_matches_follow_creates_and_deletes():
+    d = _daemon()
+    key = "frisch/plant/**/@estimate"
+    assert _names(d.matching(key, "estimate")) == ["plant/a/x", "plant/a/y", "plant/b/x"]
+    assert _names(d.matching("frisch/*/a/*/@estimate", "estimate")) == ["plant/a/x", "plant/a/y"]
+    assert _names(d.matching("frisch/**/@estimate", "estimate")) == [
+        "other/z", "plant/a/x", "plant/a/y", "plant/b/x"]
+    # the same key again is answered from the cache, and the cache follows the registry
+    d.add_session("plant/c", "bbrf", {"n": 3, "m": 20})
+    assert "plant/c" in _names(d.matching(key, "estimate"))
+    assert len(d.matching("frisch/**/@estimate", "estimate")) == 5
+    d.remove_session("plant/a/x")
+    assert _names(d.matching(key, "estimate")) == ["plant/a/y", "plant/b/x", "plant/c"]
+    assert _names(d.matching("frisch/*/a/*/@estimate", "estimate")) == ["plant/a/y"]
+    # another channel on the same key expression is its own entry
+    assert d.matching(key, "stats") is not d.matching(key, "estimate")
+
+
+def test_match_cache_is_bounded(monkeypatch):
+    monkeypatch.setattr(daemon_mod, "MATCH_CACHE_SIZE", 8)
+    d = _daemon()
+    for i in range(50):
+        d.matching(f"frisch/plant/*/k{i}/**/@estimate", "estimate")
+        assert len(d._match_cache) <= 8
+    assert _names(d.matching("frisch/plant/a/*/@estimate", "estimate")) == [
+        "plant/a/x", "plant/a/y"]
+
+
+def test_cached_reply_is_rebuilt_when_the_session_changes():
+    d = _daemon()
+    sess = d.sessions["plant/a/x"]
+    first = d.estimate_payload(sess)
+    assert d.estimate_payload(sess) is first                     # quiet session: same bytes
+    rows = estimators.get("bbrf").simulate({"n": 3, "m": 20}, 40, np.random.default_rng(3))
+    accepted, err = sess.ingest(rows, "p", 0)
+    assert (accepted, err) == (40, None)
+    second = d.estimate_payload(sess)
+    assert second is not first
+    body = wire.decode(second.to_bytes())
+    assert body["name"] == "plant/a/x"
+    assert body["estimate"]["samples"] == 40
+    assert wire.decode(first.to_bytes())["estimate"]["samples"] == 0
