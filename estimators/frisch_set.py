@@ -105,6 +105,11 @@ def free_indices(n: int, normalize: int) -> np.ndarray:
     return np.array([i for i in range(n) if i != normalize], dtype=np.intp)
 
 
+#: Boxes with up to this many coordinates get their volume on Python floats: the
+#: ``errstate`` and ``prod`` calls cost ~12 µs, most of a small estimate.
+SMALL_BOX = 16
+
+
 def box_volume(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Volume of the axis-aligned box ``prod_i [lower_i, upper_i]`` [BBRF eq. 15].
 
@@ -113,7 +118,13 @@ def box_volume(lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     empty box has volume 0 (its Lebesgue measure), which keeps Theorem 3's
     monotonicity true.
     """
-    width = np.maximum(np.asarray(upper) - np.asarray(lower), 0.0)
+    lower, upper = np.asarray(lower), np.asarray(upper)
+    if lower.ndim == 1 and lower.shape[0] <= SMALL_BOX:
+        vol = 1.0                          # one box: a left-to-right product, like np.prod
+        for lo, hi in zip(lower.tolist(), upper.tolist(), strict=True):
+            vol *= max(hi - lo, 0.0)       # a NaN width stays NaN, as in np.maximum
+        return np.float64(vol)
+    width = np.maximum(upper - lower, 0.0)
     with np.errstate(over="ignore", under="ignore", invalid="ignore"):
         return np.prod(width, axis=-1)
 

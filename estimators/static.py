@@ -28,7 +28,7 @@ import numpy as np
 
 from .base import Config, Estimator, check_bool, check_choice, check_float, check_int
 from .errors import ConfigError, RowsError
-from .frisch_set import box_volume, free_indices, frisch_set, window_boxes
+from .frisch_set import box_volume, frisch_set, window_boxes
 from .registry import register
 
 __all__ = [
@@ -568,6 +568,7 @@ class BBRF(Estimator):
         self._sketch = _p2_init(2 * n - 2)
         self._ring_lo = np.zeros((0, n - 1))   # expiry: bounds of the last accepted windows
         self._ring_hi = np.zeros((0, n - 1))
+        self._last_set: tuple[np.ndarray, Any] | None = None   # (_last_cov, its set): a cache
 
     def _get_state(self) -> dict[str, Any]:
         return {
@@ -769,10 +770,18 @@ class BBRF(Estimator):
         q = _p2_value(self._sketch, self._probs)
         return q[:n1], q[n1:]
 
+    def _window_set(self) -> Any:
+        """Frisch set of the latest window, solved once per window (not per estimate)."""
+        cached = self._last_set
+        if cached is not None and cached[0] is self._last_cov:
+            return cached[1]
+        fs = frisch_set(self._last_cov, self.config.normalize)
+        self._last_set = (self._last_cov, fs)
+        return fs
+
     def _estimate(self) -> dict[str, Any]:
         cfg = self.config
         n, k = cfg.n, cfg.normalize
-        free = free_indices(n, k)
         flags: list[str] = []
         out: dict[str, Any] = {
             "n": n,
@@ -780,7 +789,7 @@ class BBRF(Estimator):
             "window": cfg.window,
             "intersection": cfg.intersection,
             "normalize": k,
-            "coefficients": free.tolist(),
+            "coefficients": [i for i in range(n) if i != k],      # free_indices(n, k)
             "windows": int(self._windows),
             "windows_rejected": int(self._rejected),
             "windows_degenerate": int(self._degenerate),
@@ -796,7 +805,7 @@ class BBRF(Estimator):
             out.update(strict_lower=None, strict_upper=None, strict_empty=False,
                        strict_box_volume=None)
         if self._has_last:                     # latest window, accepted or not
-            fs = frisch_set(self._last_cov, k)
+            fs = self._window_set()
             out.update(_describe(fs))
             if fs.bounded:
                 out.update(window_lower=fs.lower.tolist(), window_upper=fs.upper.tolist(),
@@ -827,23 +836,24 @@ class BBRF(Estimator):
         strict_lo, strict_hi = self._strict_bounds()
         if cfg.intersection == "robust":
             lo, hi = self._robust_bounds()
-            strict_empty = strict_lo > strict_hi
-            out.update(strict_lower=strict_lo.tolist(), strict_upper=strict_hi.tolist(),
-                       strict_empty=bool(strict_empty.any()),
+            s_lo, s_hi = strict_lo.tolist(), strict_hi.tolist()
+            out.update(strict_lower=s_lo, strict_upper=s_hi,
+                       strict_empty=any(a > b for a, b in zip(s_lo, s_hi, strict=True)),
                        strict_box_volume=float(box_volume(strict_lo, strict_hi)))
         else:
             lo, hi = strict_lo, strict_hi
-        empty = lo > hi
+        lo_l, hi_l = lo.tolist(), hi.tolist()
+        empty_coords = [i for i, (a, b) in enumerate(zip(lo_l, hi_l, strict=True)) if a > b]
         out.update(
             ready=True,
-            lower=lo.tolist(),
-            upper=hi.tolist(),
-            center=(0.5 * (lo + hi)).tolist(),
+            lower=lo_l,
+            upper=hi_l,
+            center=[0.5 * (a + b) for a, b in zip(lo_l, hi_l, strict=True)],
             box_volume=float(box_volume(lo, hi)),
-            empty=bool(empty.any()),
-            empty_coords=np.flatnonzero(empty).tolist(),
+            empty=bool(empty_coords),
+            empty_coords=empty_coords,
         )
-        if empty.any():
+        if empty_coords:
             flags.append("empty_box")
         if flags:
             out["flags"] = flags
