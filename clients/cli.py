@@ -95,7 +95,7 @@ def cmd_config(args: argparse.Namespace) -> int:
 
 def cmd_get(args: argparse.Namespace) -> int:
     with client_from(args) as c:
-        got = c.get(args.keyexpr, history=args.history)
+        got = c.get(args.keyexpr, history=args.history, max_age=args.max_age)
     if args.json:
         out = []
         for name in sorted(got):
@@ -290,6 +290,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help='JSON list of {"name", "kind", "estimate"}')
     s.add_argument("--history", type=int, default=0, metavar="N",
                    help="include the session's last N published estimates")
+    s.add_argument("--max-age", type=float, default=0.0, metavar="SECONDS",
+                   help="accept estimates built up to SECONDS ago (cheap wildcards over busy "
+                        "sessions; default 0: exact)")
     s.add_argument("-v", "--verbose", action="store_true", help="every key of a single estimate")
     s.set_defaults(func=cmd_get)
 

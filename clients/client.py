@@ -206,9 +206,16 @@ class Client:
             time.sleep(delay)
             delay = min(delay * 2, 0.1)
 
-    def get(self, keyexpr: str, *, history: int = 0) -> dict[str, dict[str, Any]]:
-        """``{name: {name, kind, estimate, [history]}}`` for every matching session."""
-        params = f"history={history}" if history else ""
+    def get(self, keyexpr: str, *, history: int = 0, max_age: float = 0.0
+            ) -> dict[str, dict[str, Any]]:
+        """``{name: {name, kind, estimate, [history]}}`` for every matching session.
+
+        ``max_age > 0`` lets the daemon answer with an estimate built up to that
+        many seconds ago (``?max_age=S``): much cheaper for a wildcard over many
+        busy sessions; each body's ``time`` says when it was built.
+        """
+        params = ";".join(p for p in (f"history={history}" if history else "",
+                                      f"max_age={max_age:g}" if max_age else "") if p)
         return _one_per_name(self.request(self._key(keyexpr, "estimate"), parameters=params))
 
     def estimate(self, name: str) -> dict[str, Any]:

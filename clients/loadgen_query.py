@@ -22,9 +22,9 @@ from .loadgen_stats import Decimator
 WARMUP_QUERIES = 5
 
 
-def _one(querier: Any) -> tuple[int, int]:
+def _one(querier: Any, parameters: str = "") -> tuple[int, int]:
     ok = err = 0
-    for reply in querier.get():
+    for reply in querier.get(parameters=parameters) if parameters else querier.get():
         if reply.ok is not None:
             ok += 1
         else:
@@ -43,7 +43,8 @@ def query_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: int 
         wait_until = time.monotonic() + 10.0
         while not querier.matching_status.matching and time.monotonic() < wait_until:
             time.sleep(0.01)
-        warm = [_one(querier) for _ in range(WARMUP_QUERIES)]
+        params = str(spec.get("parameters", ""))     # e.g. "max_age=0.5"
+        warm = [_one(querier, params) for _ in range(WARMUP_QUERIES)]
         conn.send(("ready", {"warmup_replies": [w[0] for w in warm]}))
         if not conn.poll(float(spec.get("go_timeout", 120.0))):
             raise TimeoutError("no go from the load generator")
@@ -71,7 +72,7 @@ def query_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: int 
                 time.sleep(min(due - now, 0.05))
                 continue
             a = perf()
-            ok, err = _one(querier)
+            ok, err = _one(querier, params)
             dt = perf() - a
             n += 1
             if lat.offer():

@@ -59,7 +59,7 @@ def publish_loop(d: Daemon) -> None:
                         sess.history.append({"time": body["time"],
                                              "estimate": without_stream(body["estimate"])})
                 payload = zenoh.ZBytes(wire.encode(body))
-                sess.reply_cache = (tag, payload)
+                sess.reply_cache = (tag, payload, time.monotonic())
                 z.put(d.keyexpr(sess, "estimate"), payload)
                 d.counters["publications"] += 1
                 if sess.last_update > 0:

@@ -51,7 +51,7 @@ class Session:
         self.max_publishers = max_publishers
         self.estimate_cost = 0.0       # seconds the last estimate() took
         self.keyexprs: dict[str, Any] = {}   # channel -> zenoh.KeyExpr (daemon's cache)
-        self.reply_cache: tuple | None = None  # (stream tag, encoded estimate reply)
+        self.reply_cache: tuple | None = None  # (stream tag, encoded reply, monotonic built)
         self.state_bytes = 0           # estimator state size at creation (limits)
 
     # ------------------------------------------------------------------ ingest

@@ -64,3 +64,68 @@ def test_cached_reply_is_rebuilt_when_the_session_changes():
     assert body["name"] == "plant/a/x"
     assert body["estimate"]["samples"] == 40
     assert wire.decode(first.to_bytes())["estimate"]["samples"] == 0
+
+
+class _Params(dict):
+    """What ``query.parameters.get`` sees, without a network."""
+
+
+class _Query:
+    def __init__(self, key: str, params: str = "") -> None:
+        self.key_expr = key
+        self.parameters = _Params(p.split("=", 1) for p in params.split(";") if p)
+        self.replies: list[tuple[str, bytes]] = []
+        self.errors: list[dict] = []
+
+    def __enter__(self) -> _Query:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+    def reply(self, key: object, payload: object) -> None:
+        data = payload.to_bytes() if hasattr(payload, "to_bytes") else payload
+        self.replies.append((str(key), wire.decode(data)))
+
+    def reply_err(self, payload: bytes) -> None:
+        self.errors.append(wire.decode(payload))
+
+
+def _feed(d: Daemon, name: str, n: int, seq: int) -> None:
+    rows = estimators.get("bbrf").simulate({"n": 3, "m": 20}, n, np.random.default_rng(seq))
+    assert d.sessions[name].ingest(rows, "p", seq) == (n, None)
+
+
+def test_max_age_serves_a_recent_cached_estimate_and_says_what_it_covers():
+    d = _daemon()
+    _feed(d, "plant/a/x", 40, 0)
+    q = _Query("frisch/plant/a/x/@estimate")
+    d._on_estimate(q)
+    assert q.replies[0][1]["estimate"]["samples"] == 40
+    _feed(d, "plant/a/x", 40, 40)
+    # exact (the default): the new samples are in the reply
+    q = _Query("frisch/plant/a/x/@estimate")
+    d._on_estimate(q)
+    assert q.replies[0][1]["estimate"]["samples"] == 80
+    _feed(d, "plant/a/x", 20, 80)
+    # max_age: the reply built a moment ago is good enough, and it says it covers 80 rows
+    q = _Query("frisch/plant/a/x/@estimate", "max_age=60")
+    d._on_estimate(q)
+    assert q.replies[0][1]["estimate"]["samples"] == 80
+    # an old cache is not: rebuilt
+    sess = d.sessions["plant/a/x"]
+    tag, payload, built = sess.reply_cache
+    sess.reply_cache = (tag, payload, built - 120.0)
+    q = _Query("frisch/plant/a/x/@estimate", "max_age=60")
+    d._on_estimate(q)
+    assert q.replies[0][1]["estimate"]["samples"] == 100
+
+
+def test_bad_max_age_is_a_clear_error():
+    d = _daemon()
+    for bad in ("abc", "-1", "nan", "1e9"):
+        q = _Query("frisch/plant/**/@estimate", f"max_age={bad}")
+        d._on_estimate(q)
+        assert q.replies == []
+        assert [e["code"] for e in q.errors] == ["bad_parameter"], bad
+        assert "max_age" in q.errors[0]["message"]

@@ -80,6 +80,23 @@ def test_estimates_equal_an_in_process_reference(three):
     assert all(lo <= t <= hi for lo, t, hi in zip(e["lower"], (1.5, 1.2), e["upper"], strict=True))
 
 
+def test_max_age_over_the_network(three):
+    _, c = three
+    name = "plant-a/line-1"
+    assert c.feed(name, _rows(400, 2), batch=100) == 400
+    exact = c.get(name)[name]
+    assert exact["estimate"]["samples"] == 400
+    # a recent cached reply is acceptable: same samples, no newer than the exact one
+    recent = c.get("plant-a/**", max_age=60.0)
+    assert set(recent) == {"plant-a/line-1", "plant-a/line-2"}
+    assert recent[name]["estimate"]["samples"] == 400
+    assert recent[name]["time"] <= time.time()
+    with pytest.raises(FrischError) as err:
+        c.get("plant-a/**", max_age=-1.0)
+    assert err.value.code == "bad_parameter"
+    assert c.stats(name)[name]["samples"] == 400          # the session is as it was
+
+
 def test_monitor_receives_updates(three):
     proc, c = three
     received: list[dict] = []
