@@ -29,18 +29,23 @@ input), ``t_max(d)`` the distance to the boundary along ``d`` and ``rho`` in
 ``[0, 1]``; every point of the box ``(angles, rho)`` is admissible. One input:
 a 25-point grid on ``rho`` then bounded Brent; several inputs: a grid then
 bounded Nelder-Mead.
+
+The covariance sub-blocks the criteria read (``window_lags``, ``Blocks``,
+``extract_blocks``) are in :mod:`estimators.dyn_blocks`, the Yule-Walker
+references ``yw_gradient`` and ``yw_path`` (RFS eq. 44-47) in
+:mod:`estimators.dyn_yule_walker`; both are re-exported here.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize, minimize_scalar
 
-from .dyn_moments import Layout
+from .dyn_blocks import Blocks, extract_blocks, window_lags  # noqa: F401 (re-exported)
+from .dyn_yule_walker import yw_gradient, yw_path  # noqa: F401 (re-exported)
 
 try:  # the LAPACK gufuncs behind numpy.linalg, without the ~10 us wrapper of each call
     from numpy.linalg import _umath_linalg as _lapack
@@ -59,50 +64,6 @@ except (ImportError, AttributeError):  # pragma: no cover - other numpy layouts
 CRITERIA = ("yule-walker", "covariance-matching", "shifted-relation")
 SINGULAR_RTOL = 1e-11
 GRID = 25
-
-
-def window_lags(na: int, nb: int, n_zeta: int, criterion: str, cm_lags: int) -> int:
-    """Largest lag ``L`` the window vector must hold for ``criterion``."""
-    need = na + 1  # Sigma_phibar itself needs max(na, nb) = na (A3: nb <= na)
-    if criterion == "yule-walker":
-        need = max(need, nb + n_zeta)
-    elif criterion == "covariance-matching":
-        need = max(need, na + cm_lags)
-    else:
-        need = max(need, na + 1)
-    return need
-
-
-@dataclasses.dataclass
-class Blocks:
-    """The covariance sub-blocks one criterion needs (all from one ``Sigma_w``)."""
-
-    sbar: np.ndarray                    # Sigma_phibar, eq. 12/14
-    szp: np.ndarray | None = None       # Sigma_zeta_phibar, eq. 20 (Yule-Walker)
-    lagged: np.ndarray | None = None    # E[phibar_t phibar_{t-j}^T], j=0..K (cov. matching)
-    sbar1: np.ndarray | None = None     # one-lag-larger Sigma (shifted relation)
-
-
-def extract_blocks(sw: np.ndarray, layout: Layout, criterion: str, n_zeta: int,
-                   cm_lags: int) -> Blocks:
-    idx, sign = layout.phibar()
-    ss = np.outer(sign, sign)
-    sbar = ss * sw[np.ix_(idx, idx)]
-    out = Blocks(sbar=0.5 * (sbar + sbar.T))
-    if criterion == "yule-walker":
-        z = layout.zeta(n_zeta)
-        out.szp = sw[np.ix_(z, idx)] * sign[None, :]
-    elif criterion == "covariance-matching":
-        lagged = np.empty((cm_lags + 1, idx.size, idx.size))
-        for j in range(cm_lags + 1):
-            jdx, _ = layout.phibar(shift=j)
-            lagged[j] = ss * sw[np.ix_(idx, jdx)]
-        out.lagged = lagged
-    else:
-        idx1, sign1 = layout.phibar(extra=1)
-        s1 = np.outer(sign1, sign1) * sw[np.ix_(idx1, idx1)]
-        out.sbar1 = 0.5 * (s1 + s1.T)
-    return out
 
 
 class Singular(Exception):
@@ -472,63 +433,3 @@ def solve_blocks(blocks: Blocks, na: int, nb: int, m: int, criterion: str,
     sol["sigma_u_max"] = prob.sigma_u_max
     sol["sigma_y_max"] = prob.sigma_y_max
     return sol
-
-
-def yw_gradient(sbar: np.ndarray, szp: np.ndarray, theta: np.ndarray, sigma_y: float,
-                sigma_u: float, na: int, nb: int) -> float:
-    """``dJ/dsigma_u`` of the Yule-Walker criterion along ``S(Sigma)`` (RFS eq. 44-47).
-
-    Exact form with a linear solve (the offline counterpart of what
-    :mod:`estimators.dyn_rfs` tracks recursively). eq. 47c is taken with
-    ``abar = [1 a^T]^T``: ``d sigma_y/d sigma_u = -b^T b / (1 + a^T a)``.
-    """
-    a, b = theta[:na], theta[na:]
-    tb = np.r_[1.0, theta]
-    g = 2.0 * szp[:, 1:].T @ (szp @ tb)                                    # eq. 46
-    dsy = -float(b @ b) / (1.0 + float(a @ a))                             # eq. 47c
-    d = np.r_[np.full(na, sigma_y), np.full(nb, sigma_u)]
-    c = np.r_[dsy * a, b]                                                   # eq. 47a-b
-    return float(c @ np.linalg.solve(sbar[1:, 1:] - np.diag(d), g))        # eq. 44
-
-
-def yw_path(regs: np.ndarray, na: int, nb: int, start: int, grid: int = 13, iters: int = 34
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The offline Yule-Walker Frisch scheme (RAFS) at every k, vectorised over k.
-
-    ``regs`` are the stacked regressors ``[phibar_k, zeta_k]`` (lambda = 1). A
-    second, independent implementation of RFS eq. 14, 16a, 17, 19, 20, 23 and
-    50a: cumulative covariances, then a grid and a golden-section search on
-    ``sigma_u`` for all k at once (the covariances before ``start`` are frozen at
-    ``start``). Returns ``sigma_u^k``, ``sigma_y^k`` and ``Sigma_phibar^k``. Used by
-    the tests and ``scripts/rfs_paper_example.py`` to feed the exact ``sigma_u``
-    to the RFS (paper section 5).
-    """
-    n, ny = na + nb + 1, na + 1
-    k = np.arange(1, len(regs) + 1)[:, None, None]
-    c = np.cumsum(regs[:, :, None] * regs[:, None, :n], axis=0) / k
-    c[:start] = c[start]
-    s, z = c[:, :n], c[:, n:]
-    sy, syu, su = s[:, :ny, :ny], s[:, :ny, ny:], s[:, ny:, ny:]
-    suy = np.swapaxes(syu, 1, 2)
-    smax = np.linalg.eigvalsh(su - suy @ np.linalg.solve(sy, syu))[:, 0]     # eq. 50a
-    eye = np.eye(nb)
-
-    def point(sig_u):
-        zm = np.linalg.solve(su - sig_u[:, None, None] * eye, suy)
-        a_mat = sy - syu @ zm                                                  # eq. 17
-        lam, vec = np.linalg.eigh(0.5 * (a_mat + np.swapaxes(a_mat, 1, 2)))
-        abar = vec[:, :, 0] / vec[:, :1, 0]
-        tb = np.concatenate([abar, -np.einsum("kpi,ki->kp", zm, abar)], axis=1)
-        e = np.einsum("kqi,ki->kq", z, tb)
-        return (e * e).sum(1), lam[:, 0]                                       # eq. 19, 16a
-
-    rhos = np.linspace(0.0, 1.0, grid)
-    best = np.argmin(np.stack([point(r * smax)[0] for r in rhos], axis=1), axis=1)
-    lo, hi = rhos[np.maximum(best - 1, 0)], rhos[np.minimum(best + 1, grid - 1)]
-    g = (math.sqrt(5.0) - 1.0) / 2.0
-    for _ in range(iters):
-        c1, c2 = hi - g * (hi - lo), lo + g * (hi - lo)
-        left = point(c1 * smax)[0] < point(c2 * smax)[0]
-        hi, lo = np.where(left, c2, hi), np.where(left, lo, c1)
-    sig_u = 0.5 * (lo + hi) * smax
-    return sig_u, point(sig_u)[1], s

@@ -334,7 +334,7 @@ def test_miso_two_inputs():
 
 
 def test_frisch_dynamic_solves_once_per_sample_count(monkeypatch):
-    import estimators.dynamic as dyn
+    import estimators.dyn_kinds_frisch as dyn  # where FrischDynamic looks up solve_blocks
 
     calls = []
     real = dyn.solve_blocks
