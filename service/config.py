@@ -32,7 +32,8 @@ class Limits:
     max_window_cells: int = 10_000_000     # window length m times row width n
     max_state_bytes: int = 64 * 1024 * 1024          # one session's estimator state
     max_total_state_bytes: int = 2 * 1024 * 1024 * 1024  # all sessions together
-    max_pending_bytes: int = 32 * 1024 * 1024     # sample payloads queued for the ingest worker
+    max_pending_bytes: int = 32 * 1024 * 1024     # sample payloads taken into one worker pass
+    max_channel_messages: int = 8192   # samples waiting in zenoh's channel for the worker
 
     def validate(self) -> None:
         for f in dataclasses.fields(self):

@@ -93,9 +93,13 @@ class Daemon:
         z = zenoh.open(self.cfg.zenoh_config())
         self.zsession = z
         p = self.prefix
+        # samples go into a bounded channel in Rust (no GIL per sample); the ingest
+        # worker pulls it in bulk (see service.ingest)
+        self._samples_sub = z.declare_subscriber(
+            wire.channel_key(p, "**", "samples"),
+            zenoh.handlers.FifoChannel(self.cfg.limits.max_channel_messages))
+        self.ingest.attach(self._samples_sub.handler)
         self.ingest.start()
-        self._samples_sub = z.declare_subscriber(wire.channel_key(p, "**", "samples"),
-                                                 self._on_samples)
         self._entities = [
             z.declare_queryable(wire.channel_key(p, "**", "estimate"), self._on_estimate),
             z.declare_queryable(wire.channel_key(p, "**", "create"), self._guard(self._on_create)),
@@ -266,10 +270,6 @@ class Daemon:
         return ke
 
     # ================================================================ samples
-    def _on_samples(self, sample: zenoh.Sample) -> None:
-        """The zenoh callback: hand over and return (see :mod:`service.ingest`)."""
-        self.ingest.submit(str(sample.key_expr), sample.payload.to_bytes())
-
     def unknown_samples(self, key: str) -> None:
         """Samples for a name with no session: an error if we own the name, else not ours."""
         found = wire.split_channel_key(self.prefix, key)

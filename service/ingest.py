@@ -1,17 +1,26 @@
-"""The samples hot path: zenoh callback -> queue -> one worker applying batches.
+"""The samples hot path: zenoh's FIFO channel -> one worker applying batches.
 
-The zenoh callback only appends ``(key, payload)`` to a deque (~2 µs), so a
-fast publisher is never held up by estimator work. One worker thread drains
-the deque in bulk. For every session it checks each message (schema, width,
-sequence numbers) on its own, then joins the rows of that session's valid
-messages into one array and makes one ``estimator.update`` call. numpy's
-per-call overhead (a few µs) is paid once per group, not once per message.
+The daemon's wildcard samples subscriber hands every sample to a bounded
+zenoh ``FifoChannel`` in Rust, so receiving a sample never needs the GIL
+(a Python callback per sample did: at 50k messages/s its thread fought the
+worker and the queryables for the interpreter). One worker thread pulls the
+channel in bulk with ``try_recv``. When the channel is full, zenoh's
+reception waits, which back-pressures ``BLOCK`` publishers through TCP:
+memory stays bounded and nothing is dropped.
+
+For every session the worker checks each message (schema, width, sequence
+numbers) on its own, then joins the rows of that session's valid messages
+into one array and makes one ``estimator.update`` call. numpy's per-call
+overhead (a few µs) is paid once per group, not once per message.
 
 Every kind gives the same estimate for any split of a stream into batches
 (the conformance suite checks it), so grouping does not change results beyond
 rounding. When a group is rejected (a NaN in one message, say), the worker
 applies its messages one by one, so only the bad message is refused. Order
 within a session is kept, because there is only one worker.
+
+``submit`` queues a message from Python (in-process callers and tests); the
+worker takes those too.
 """
 
 from __future__ import annotations
@@ -37,9 +46,7 @@ if TYPE_CHECKING:
 MAX_DRAIN = 20_000          # messages taken per pass: bounds the latency of a pass
 SMALL_PASS = 1000           # fewer queued than this: wait (up to MAX_WAIT) for more
 MAX_WAIT = 0.005            # seconds a pass may be delayed to gather a bigger batch
-POLL = 0.0005               # seconds
 YIELD_EVERY = 0.0003        # seconds of work in a pass between GIL yields (query latency)
-IDLE_AFTER = 0.1            # seconds without messages before sleeping on the event
 MAX_GROUP_ROWS = 200_000    # rows joined into one update
 
 
@@ -117,17 +124,17 @@ class IngestWorker:
         # written by one thread each, so their difference needs no lock
         self.bytes_in = 0            # by submit (the zenoh thread)
         self.bytes_out = 0           # by the worker
-        self.waits = 0               # times submit waited for the worker (back-pressure)
+        self.waits = 0               # passes that left samples waiting (back-pressure)
         self.max_pending_bytes = daemon.cfg.limits.max_pending_bytes
+        self._source: Any = None     # the samples subscriber's channel (zenoh Handler)
+        self._carry: tuple[str, bytes] | None = None   # pulled, kept for the next pass
 
-    # called on the zenoh thread: keep it tiny
+    def attach(self, handler: Any) -> None:
+        """Pull samples from ``handler`` (a zenoh ``FifoChannel`` handler) from now on."""
+        self._source = handler
+
     def submit(self, key: str, payload: bytes) -> None:
-        """Queue one message. Past ``max_pending_bytes`` queued, wait for the worker.
-
-        Waiting here holds up zenoh's delivery, which with BLOCK congestion
-        control back-pressures the publishers through TCP: memory stays bounded
-        and nothing is dropped.
-        """
+        """Queue one message from Python. Past ``max_pending_bytes`` queued, wait."""
         self.bytes_in += len(payload)
         self.queue.append((key, payload))
         if self._idle:
@@ -148,37 +155,72 @@ class IngestWorker:
         self._thread.join(timeout=timeout)
 
     def pending(self) -> int:
-        return len(self.queue)
+        return len(self.queue) + (self._carry is not None)
+
+    def _pull(self) -> bool:
+        """Move samples from zenoh's channel into the queue, within one pass's bounds.
+
+        A pass takes at most ``MAX_DRAIN`` messages and ``max_pending_bytes``
+        of payload (always at least one message). A sample pulled past a bound
+        is carried to the next pass and counted in ``waits``. Returns True when
+        a bound was hit (more is waiting).
+        """
+        src = self._source
+        q = self.queue
+        room = MAX_DRAIN - len(q)
+        budget = self.max_pending_bytes - (self.bytes_in - self.bytes_out)
+        taken = 0
+        item = self._carry
+        self._carry = None
+        full = False
+        last_yield = time.perf_counter()
+        while True:
+            if not room & 127:
+                now = time.perf_counter()
+                if now - last_yield > YIELD_EVERY:
+                    time.sleep(0)        # let a waiting query thread take the GIL
+                    last_yield = now
+            if item is None:
+                if src is None:
+                    break
+                try:
+                    sample = src.try_recv()
+                except Exception:                 # undeclared and drained: closed
+                    self._source = src = None
+                    break
+                if sample is None:
+                    break
+                item = (str(sample.key_expr), sample.payload.to_bytes())
+            size = len(item[1])
+            if room <= 0 or (taken + size > budget and (q or taken)):
+                self._carry = item
+                self.waits += 1
+                full = True
+                break
+            q.append(item)
+            taken += size
+            room -= 1
+            item = None
+        self.bytes_in += taken
+        return full
 
     def _run(self) -> None:
         q = self.queue
-        idle_since = time.monotonic()
         while True:
-            if len(q) < SMALL_PASS and not self._stop.is_set():
-                # Under load, let messages accumulate for a moment: bigger groups per
-                # session (one update each) and the GIL free for the zenoh callback.
-                # Poll while recently busy; past IDLE_AFTER, sleep on the event, which
-                # submit() then sets (an Event.set per message costs ~0.7 us).
-                now = time.monotonic()
-                if q:
-                    idle_since = now
-                if now - idle_since < IDLE_AFTER:
-                    deadline = now + MAX_WAIT
-                    while len(q) < SMALL_PASS and time.monotonic() < deadline:
-                        time.sleep(POLL)
-                    if not q:
-                        continue
-                else:
-                    self._idle = True
-                    if not q:                       # re-check after announcing idleness
-                        self._wake.wait(0.05)
-                    self._idle = False
-                    self._wake.clear()
-                    if not q:
-                        continue
+            full = self._pull()
+            if len(q) < SMALL_PASS and not full and not self._stop.is_set():
+                # Light load: let samples gather in zenoh's channel for up to MAX_WAIT
+                # (bigger groups per session, one update each; 200 wake-ups a second
+                # at most, so an idle worker barely touches the GIL). submit() wakes
+                # the worker at once.
+                self._idle = True
+                self._wake.wait(MAX_WAIT)
+                self._idle = False
+                self._wake.clear()
+                full = self._pull()
             if not q:
                 if self._stop.is_set():
-                    return
+                    return    # the daemon undeclared the subscriber first: channel drained
                 continue
             n = min(len(q), MAX_DRAIN)
             batch = [q.popleft() for _ in range(n)]

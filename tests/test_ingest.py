@@ -62,8 +62,8 @@ def test_replays_and_overlaps_inside_one_group():
 
 
 def test_backpressure_bounds_the_queue_and_loses_nothing(tmp_path):
-    """A 1-byte pending limit: every message waits for the worker; BLOCK publishers slow
-    down and nothing is lost."""
+    """A 1-byte pending limit: every worker pass takes one message and the rest wait in
+    zenoh's channel; BLOCK publishers slow down and nothing is lost."""
     with running_daemon("--limit", "max_pending_bytes=1", tmp_path=tmp_path) as (_, c):
         c.create("bp/one", "frisch", n=3)
         rows = _rows(6_000, 3)
@@ -72,4 +72,5 @@ def test_backpressure_bounds_the_queue_and_loses_nothing(tmp_path):
         status = c.status()[0]
     assert st["samples"] == 6_000 and st["missing"] == 0 and st["errors"] == 0
     assert status["ingest"]["pending_bytes"] == 0
-    assert status["ingest"]["backpressure_waits"] == 600
+    assert status["ingest"]["passes"] == 600              # one message per pass
+    assert 1 <= status["ingest"]["backpressure_waits"] < 600

@@ -150,7 +150,9 @@ def test_kill_one_replica_mid_stream(tmp_path) -> None:
             assert fed[0] == len(chunks)
             after = [(t0, t1, who) for t0, t1, who in log if t1 > t_kill]
             assert after and all(who for _, _, who in after), "a query got no answer"
-            assert all(t1 - t0 < 1.0 for t0, t1, _ in after)   # within the query timeout
+            slow = [(round(t0 - t_kill, 4), round(t1 - t0, 4), who)
+                    for t0, t1, who in after if t1 - t0 >= 1.0]
+            assert not slow, slow                        # within the query timeout
             survivor = [t1 for _, t1, who in after if who == ["replica-b"]]
             assert survivor, after
             t_answer = survivor[0]
