@@ -174,16 +174,19 @@ class LoadGen:
                            f"{self.name_prefix} ...")
         ok, errors, secs = pipelined(self.client, items, window=a.create_window,
                                      timeout=a.timeout)
-        if errors or len(ok) != len(items):
-            raise LoadgenError(f"creating sessions: {len(ok)}/{len(items)} created; first "
+        # one reply per daemon that holds the name: active-active replicas answer twice
+        created = {r.get("name") for r in ok} & set(self.names)
+        if errors or len(created) != len(items):
+            raise LoadgenError(f"creating sessions: {len(created)}/{len(items)} created; first "
                                f"error: {errors[0] if errors else 'missing replies'}")
         self.config = ok[0].get("config", self.config)      # normalised by the daemon
         rss1 = self._rss()["rss"]
         self.out.update(
-            config=self.config, create_seconds=secs, create_sessions_per_s=len(ok) / secs,
+            config=self.config, create_seconds=secs, create_sessions_per_s=len(items) / secs,
+            create_replies=len(ok),
             daemon_rss_before_create_mb=rss0, daemon_rss_after_create_mb=rss1,
             daemon_rss_per_session_kb=None if rss0 is None or rss1 is None else
-            (rss1 - rss0) * 1024.0 / len(ok))
+            (rss1 - rss0) * 1024.0 / len(items))
         if a.create_only:
             self.out["daemon_rss_mb"] = rss1
 

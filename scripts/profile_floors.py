@@ -102,10 +102,13 @@ def main() -> int:
 
     # 4. wildcard get over 1000 sessions: sessions fed slowly (0.1 msg/s each), then
     #    (information) while every session changes twice a second
-    for rate, label in (("100", ""), ("2000", ", all 1000 changing 2x/s")):
+    #    and (information) the same with ?max_age=0.5: replies the publisher already built
+    for rate, label, extra in (("100", "", []), ("2000", ", all 1000 changing 2x/s", []),
+                               ("2000", ", all 1000 changing 2x/s, max_age 0.5 s",
+                                ["--query-max-age", "0.5"])):
         r, v = median_run(["--sessions", "1000", "--rows", "10", "--rate", rate,
                            "--query-target", "all", "--query-rate", "20", "--watchers", "0",
-                           *d], p99("query_latency_ms"), a.repeat)
+                           *extra, *d], p99("query_latency_ms"), a.repeat)
         q = r["query_latency_ms"]
         add(f"wildcard get over 1000 sessions (ingest {rate} msg/s{label})", "p99 <= 10 ms",
             f"p50 {q['p50']:.2f} p99 {q['p99']:.2f} max {q['max']:.2f} ms "

@@ -188,3 +188,36 @@ def test_kill_one_replica_mid_stream(tmp_path) -> None:
             for p in procs.values():
                 p.stop()
             c.close()
+
+
+def test_loadgen_against_active_active_replicas(tmp_path) -> None:
+    """Two replicas answer every create; loadgen counts sessions, not replies, and
+    accounts every row."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    rport = free_port()
+    with router(rport):
+        c = connect_client(endpoint(rport), timeout=5.0)
+        procs = [DaemonProcess("--mode", "client", "--connect", endpoint(rport),
+                               listen=False, daemon_id=rid, log_path=tmp_path / f"{rid}.log")
+                 for rid in ("rep-a", "rep-b")]
+        try:
+            for p in procs:
+                p.wait_ready(c)
+            frisch = str(Path(sys.executable).parent / "frisch")
+            run = subprocess.run(
+                [frisch, "loadgen", "--connect", endpoint(rport), "--sessions", "3",
+                 "--rows", "10", "--rate", "300", "--duration", "1", "--watchers", "0",
+                 "--json"], capture_output=True, text=True, timeout=120)
+            assert run.returncode == 0, run.stderr[-2000:]
+            out = json.loads(run.stdout)
+            assert out["create_replies"] == 6                  # both replicas created all 3
+            assert out["sent_samples"] > 0 and out["lost"] == 0
+            assert out["accounted_samples"] == out["sent_samples"]
+            assert c.list() == {}                              # loadgen deleted its sessions
+        finally:
+            for p in procs:
+                p.stop()
+            c.close()
