@@ -46,7 +46,7 @@ if TYPE_CHECKING:
 MAX_DRAIN = 20_000          # messages taken per pass: bounds the latency of a pass
 SMALL_PASS = 1000           # fewer queued than this: wait (up to MAX_WAIT) for more
 MAX_WAIT = 0.005            # seconds a pass may be delayed to gather a bigger batch
-YIELD_EVERY = 0.0003        # seconds of work in a pass between GIL yields (query latency)
+YIELD_EVERY = 0.0001        # seconds of work in a pass between GIL yields (query latency)
 MAX_GROUP_ROWS = 200_000    # rows joined into one update
 
 
