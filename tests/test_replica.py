@@ -112,6 +112,7 @@ def test_kill_one_replica_mid_stream(tmp_path) -> None:
             # a feeder keeps publishing (each message acked by replica-b) and a querier
             # keeps asking while replica-a is killed in the middle of the stream
             log: list[tuple[float, float, list[str]]] = []
+            ends: list[float] = []
             fed = [warm]
             stop = threading.Event()
             errors: list[BaseException] = []
@@ -125,13 +126,25 @@ def test_kill_one_replica_mid_stream(tmp_path) -> None:
                     errors.append(exc)
 
             def query_loop() -> None:
+                # t1: the first answer; who: every daemon that answered. A query that zenoh
+                # routed to replica-a just before the router saw it die stays open until its
+                # timeout (zenoh gets no final from a dead queryable), so the end of the
+                # query is not "answering": the first answer is.
                 key = wire.channel_key("frisch", NAME, "estimate")
                 for _ in range(10_000):
                     if stop.is_set():
                         return
                     t0 = time.monotonic()
-                    got = c.request(key, timeout=1.0)
-                    log.append((t0, time.monotonic(), [r["daemon"] for r in got]))
+                    first = None
+                    who = []
+                    for reply in c.z.get(key, timeout=1.0,
+                                         consolidation=zenoh.ConsolidationMode.NONE):
+                        if reply.ok is not None:
+                            first = time.monotonic() if first is None else first
+                            who.append(wire.decode(reply.ok.payload.to_bytes())["daemon"])
+                    ended = time.monotonic()
+                    log.append((t0, first if first is not None else ended, sorted(who)))
+                    ends.append(ended - t0)
 
             threads = [threading.Thread(target=feed_loop), threading.Thread(target=query_loop)]
             for t in threads:
@@ -152,7 +165,7 @@ def test_kill_one_replica_mid_stream(tmp_path) -> None:
             assert after and all(who for _, _, who in after), "a query got no answer"
             slow = [(round(t0 - t_kill, 4), round(t1 - t0, 4), who)
                     for t0, t1, who in after if t1 - t0 >= 1.0]
-            assert not slow, slow                        # within the query timeout
+            assert not slow, slow                        # answered within one second
             survivor = [t1 for _, t1, who in after if who == ["replica-b"]]
             assert survivor, after
             t_answer = survivor[0]
@@ -167,7 +180,8 @@ def test_kill_one_replica_mid_stream(tmp_path) -> None:
             assert gone, alive_events
             print(f"\nfailover: {len(after)} queries after kill -9, slowest {1000 * worst:.1f} ms;"
                   f" first answered by replica-b alone {1000 * (t_answer - t_kill):.1f} ms after"
-                  f" the kill; liveliness DELETE after {1000 * (gone[0] - t_kill):.1f} ms")
+                  f" the kill; liveliness DELETE after {1000 * (gone[0] - t_kill):.1f} ms;"
+                  f" {sum(e >= 0.9 for e in ends)} queries stayed open until their timeout")
 
             est = c.get(NAME)[NAME]
             assert est["daemon"] == "replica-b"
