@@ -39,9 +39,9 @@ import dataclasses
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.optimize import minimize_scalar
-from scipy.signal import lfilter
 
+# scipy is imported inside the functions that use it: importing it costs
+# ~75 MB of RSS, which a daemon whose sessions never call them need not pay.
 from .base import Config, Estimator, check_int
 from .errors import ConfigError
 from .registry import register
@@ -119,6 +119,7 @@ def solve(sig_n1: np.ndarray, n: int) -> dict[str, Any]:
     sub-matrix for lags ``t-n .. t``. Returns ``h1``, ``h2``, ``sigma_1``,
     ``sigma_2``, ``cost`` and ``flags`` (or ``ready: False``).
     """
+    from scipy.optimize import minimize_scalar
     p = n + 2
     keep = np.r_[1:p, p + 1:2 * p]
     sig_n = sig_n1[np.ix_(keep, keep)]
@@ -241,6 +242,7 @@ class BlindFIR(Estimator):
 def simulate_channels(h1: np.ndarray, h2: np.ndarray, s1: float, s2: float, n_rows: int,
                       rng: np.random.Generator) -> np.ndarray:
     """Rows ``[y1, y2]`` (eq. 1-3) for a white unit-variance input; ``s1``, ``s2`` variances."""
+    from scipy.signal import lfilter
     burn = max(h1.size, h2.size)
     u = rng.standard_normal(n_rows + burn)
     y1 = lfilter(h1, [1.0], u)[burn:] + rng.standard_normal(n_rows) * np.sqrt(s1)

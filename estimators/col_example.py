@@ -13,7 +13,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal
+
+# scipy is imported inside the functions that use it: importing it costs
+# ~75 MB of RSS, which a daemon whose sessions never call them need not pay.
 
 # paper eq. (61)-(62) example
 EXAMPLE_A = (-0.8,)
@@ -49,6 +51,7 @@ def coloured_rows(n_rows: int, rng: np.random.Generator, white_input: bool = Fal
     identifiable for ``na = nb = 1``) or, by default, AR(1) with pole 0.5
     (identifiable). Other ``na, nb`` use :func:`example_system`.
     """
+    from scipy import signal
     n_rows = int(n_rows)
     total = n_rows + _BURN_IN
     if white_input:

@@ -15,8 +15,9 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy import optimize
 
+# scipy is imported inside the functions that use it: importing it costs
+# ~75 MB of RSS, which a daemon whose sessions never call them need not pay.
 from .col_linalg import _inv, _is_pd, _lmin, _solve
 from .col_moments import Blocks
 
@@ -105,6 +106,7 @@ def step1_offline(bl: Blocks, smax: float, jbar: np.ndarray) -> Step1 | None:
     grid cells, or taken at a bound of eq. (47) when ``V'`` points outwards.
     ``theta`` then follows from eq. (34).
     """
+    from scipy import optimize
     grid = np.linspace(0.0, smax, SIGMA_GRID)
     vals = []
     for s in grid:

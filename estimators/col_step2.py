@@ -15,8 +15,9 @@ import dataclasses
 import math
 
 import numpy as np
-from scipy import optimize
 
+# scipy is imported inside the functions that use it: importing it costs
+# ~75 MB of RSS, which a daemon whose sessions never call them need not pay.
 from .col_linalg import _chol, _inv, _is_pd, _lmax, _lmin, _solve
 from .col_moments import Blocks
 
@@ -145,6 +146,7 @@ def alpha_interval(aff: Affine, Sy: np.ndarray) -> tuple[float, float] | None:
     :func:`_interval_from` gives the exact ends; ``alpha`` is bounded by
     ``|alpha| <= ||rho|| <= sqrt(na+1) max diag(Sy)``.
     """
+    from scipy import optimize
     if _is_pd(aff.T1):
         return _gen_interval(aff.T0, aff.T1, Sy)
     if _is_pd(-aff.T1):
@@ -182,6 +184,7 @@ def step2_offline(bl: Blocks, theta: np.ndarray, sigma: float) -> Step2:
     by Brent's method. With no sign change, ``|J_k|`` is minimised instead (flag
     ``rho_y_no_root``).
     """
+    from scipy import optimize
     flags: list[str] = []
     aff = step2_affine(bl, theta)
     Sy = schur_y(bl)

@@ -42,8 +42,9 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy.optimize import minimize, minimize_scalar
 
+# scipy is imported inside the functions that use it: importing it costs
+# ~75 MB of RSS, which a daemon whose sessions never call them need not pay.
 from .dyn_blocks import Blocks, extract_blocks, window_lags  # noqa: F401 (re-exported)
 from .dyn_yule_walker import yw_gradient, yw_path  # noqa: F401 (re-exported)
 
@@ -357,6 +358,7 @@ class FrischProblem:
 
     def solve(self, criterion: str) -> dict[str, Any]:
         """Minimise the criterion over the admissible set (RFS paper eq. 23)."""
+        from scipy.optimize import minimize, minimize_scalar
         m = self.m
         if m == 1:
             grid = np.linspace(0.0, 1.0, GRID)[:, None]

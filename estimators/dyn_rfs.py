@@ -73,8 +73,9 @@ from math import sqrt
 from typing import Any
 
 import numpy as np
-from scipy.linalg.blas import daxpy, dger
 
+# scipy is imported inside the functions that use it: importing it costs
+# ~75 MB of RSS, which a daemon whose sessions never call them need not pay.
 from .dyn_frisch import Blocks, FrischProblem, Singular
 from .dyn_rls import WINDUP
 
@@ -260,6 +261,7 @@ class RFSCore:
         (43)-(48), as in the paper's section 5 experiment ("the RFS utilises the
         same input measurement noise variance estimate as the exact algorithm").
         """
+        from scipy.linalg.blas import daxpy, dger
         na, nb, n = self.na, self.nb, self.n
         ny = na + 1
         lam, mu = self.lam, self.mu_u

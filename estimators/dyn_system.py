@@ -15,7 +15,9 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy.signal import lfilter
+
+# scipy is imported inside the functions that use it: importing it costs
+# ~75 MB of RSS, which a daemon whose sessions never call them need not pay.
 
 # --------------------------------------------------------------------------- simulation
 PAPER_A = (-1.5, 0.7)          # RFS paper eq. 51
@@ -37,6 +39,7 @@ def arx_rows(n_rows: int, rng: np.random.Generator, *,
     per input; ``sigma_u`` one variance or one per input. The first ``burn_in``
     samples are simulated and dropped so the output is stationary.
     """
+    from scipy.signal import lfilter
     b_list = [list(map(float, b))] if np.ndim(b) == 1 else [list(map(float, x)) for x in b]
     m = len(b_list)
     su = np.broadcast_to(np.asarray(sigma_u, dtype=np.float64), (m,))

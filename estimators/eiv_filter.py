@@ -52,10 +52,9 @@ import math
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.linalg import cho_solve_banded, cholesky_banded
-from scipy.optimize import brentq
-from scipy.signal import lfilter
 
+# scipy is imported inside the functions that use it: importing it costs
+# ~75 MB of RSS, which a daemon whose sessions never call them need not pay.
 from .base import Config, Estimator, check_float, check_int
 from .errors import ConfigError
 from .registry import register
@@ -140,6 +139,7 @@ def interpolate(rows: Any, alpha: Any, beta: Any, sigma_u: float, sigma_y: float
     (bandwidth ``n``) and factored as such; the variances cost ``O(L^2 n)``
     time and ``O(L n)`` memory per chunk of columns.
     """
+    from scipy.linalg import cho_solve_banded, cholesky_banded
     rows = np.asarray(rows, dtype=float)
     alpha = np.asarray(alpha, dtype=float)
     beta = np.asarray(beta, dtype=float)
@@ -422,6 +422,7 @@ class EIVFilter(Estimator):
 
 def _output_variance(alpha: np.ndarray, beta: np.ndarray, rho: float) -> float:
     """var(y^) / var(u^) for a unit-variance AR(1) input with pole ``rho``."""
+    from scipy.signal import lfilter
     imp = np.zeros(3000)
     imp[0] = math.sqrt(1.0 - rho * rho)
     g = lfilter([1.0], [1.0, -rho], imp)
@@ -432,6 +433,8 @@ def _output_variance(alpha: np.ndarray, beta: np.ndarray, rho: float) -> float:
 def simulate_noise_free(alpha: Any, beta: Any, n_rows: int, rng: np.random.Generator,
                         burn: int = 500) -> tuple[np.ndarray, np.ndarray]:
     """Noise-free ``u^``, ``y^`` of eq. 18 (input as described in :meth:`EIVFilter.simulate`)."""
+    from scipy.optimize import brentq
+    from scipy.signal import lfilter
     alpha = np.asarray(alpha, dtype=float)
     beta = np.asarray(beta, dtype=float)
     rho = 0.0

@@ -42,9 +42,9 @@ import dataclasses
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.optimize import brentq
-from scipy.signal import lfilter
 
+# scipy is imported inside the functions that use it: importing it costs
+# ~75 MB of RSS, which a daemon whose sessions never call them need not pay.
 from .base import Config, Estimator, check_int
 from .errors import ConfigError
 from .registry import register
@@ -87,6 +87,7 @@ def default_alpha(n: int) -> np.ndarray:
 def simulate_ar(alpha: np.ndarray, sigma_e: float, sigma_w: float, n_rows: int,
                 rng: np.random.Generator, burn: int = 500) -> tuple[np.ndarray, np.ndarray]:
     """Noise-free ``x`` and noisy ``y`` (eq. 12-13); ``sigma_e``, ``sigma_w`` are variances."""
+    from scipy.signal import lfilter
     alpha = np.asarray(alpha, dtype=float)
     e = rng.standard_normal(n_rows + burn) * np.sqrt(sigma_e)
     x = lfilter([1.0], np.concatenate([[1.0], -alpha]), e)[burn:]
@@ -96,6 +97,7 @@ def simulate_ar(alpha: np.ndarray, sigma_e: float, sigma_w: float, n_rows: int,
 
 def ar_variance(alpha: np.ndarray, sigma_e: float) -> float:
     """Stationary variance r_x(0) of the AR process (from its impulse response)."""
+    from scipy.signal import lfilter
     alpha = np.asarray(alpha, dtype=float)
     imp = np.zeros(4000)
     imp[0] = 1.0
@@ -138,6 +140,7 @@ class _Family:
 
 def _minimize(fam: _Family, lam_min: float, flags: list[str]) -> tuple[float, float]:
     """Global minimum of J on [0, lambda_min): grid, then roots of dJ/ds."""
+    from scipy.optimize import brentq
     frac = np.unique(np.concatenate([
         np.linspace(0.0, 1.0, 257)[:-1],
         1.0 - np.logspace(-12, -2.4, 40),

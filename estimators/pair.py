@@ -39,8 +39,9 @@ import itertools
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.optimize import least_squares
 
+# scipy is imported inside the functions that use it: importing it costs
+# ~75 MB of RSS, which a daemon whose sessions never call them need not pay.
 from .base import Config, Estimator, check_int
 from .errors import ConfigError, RowsError
 from .registry import register
@@ -220,6 +221,7 @@ def solve(sigma1: np.ndarray, sigma2: np.ndarray) -> dict[str, Any]:
     ``noise1``, ``noise2`` (the points of ``S(Sigma_1)``, ``S(Sigma_2)`` along the
     chosen direction), ``noise`` (their mean), ``direction`` and ``flags``.
     """
+    from scipy.optimize import least_squares
     n = sigma1.shape[0]
     l1 = np.linalg.inv(np.linalg.cholesky(sigma1))
     l2 = np.linalg.inv(np.linalg.cholesky(sigma2))
