@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib
 
 from .base import Config, Estimator, check_rows, to_plain
-from .errors import ConfigError, EstimatorError, RowsError, UnknownKindError
+from .errors import ConfigError, EstimatorError, RowsError, StateVersionError, UnknownKindError
 from .registry import create, from_state, get, kinds, register
 
 # Modules that register kinds. A module listed here that does not exist yet is
@@ -39,6 +39,7 @@ __all__ = [
     "Estimator",
     "EstimatorError",
     "RowsError",
+    "StateVersionError",
     "UnknownKindError",
     "check_rows",
     "create",

@@ -24,7 +24,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .errors import ConfigError, RowsError
+from .errors import ConfigError, RowsError, StateVersionError
 
 
 @dataclasses.dataclass
@@ -97,6 +97,10 @@ class Estimator:
     row_recursive: ClassVar[bool] = True
     columns: ClassVar[str] = ""
     invalid_configs: ClassVar[list[tuple[dict[str, Any], str]]] = []
+    #: The layout of ``_get_state``'s dict. Bump it when a kind's state changes
+    #: shape, so that an old snapshot is refused by name (and carried) instead of
+    #: being restored wrongly.
+    state_version: ClassVar[int] = 1
 
     def __init__(self, **config: Any) -> None:
         self.config = self.ConfigClass.from_dict(config)
@@ -147,6 +151,7 @@ class Estimator:
         """
         return {
             "kind": self.kind,
+            "state_version": self.state_version,
             "config": self.config.to_dict(),
             "samples": int(self.samples),
             "data": self._get_state(),
@@ -154,6 +159,12 @@ class Estimator:
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> Estimator:
+        """The estimator that ``state()`` described (raises :class:`StateVersionError`
+        for a state of another layout; a state without ``state_version`` is version 1)."""
+        version = state.get("state_version", 1)
+        if version != cls.state_version:
+            raise StateVersionError(f"{cls.kind} state of version {version!r}; this build "
+                                    f"reads version {cls.state_version}")
         obj = cls(**state["config"])
         obj.samples = int(state["samples"])
         obj._set_state(state["data"])

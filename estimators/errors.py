@@ -41,3 +41,9 @@ class RowsError(EstimatorError):
     """
 
     code = "bad_rows"
+
+
+class StateVersionError(EstimatorError):
+    """A saved state written by a different state layout of its kind (``state_version``)."""
+
+    code = "state_version"

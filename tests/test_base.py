@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+import estimators
 from estimators.base import Config, Estimator, _all_finite, check_rows
 from estimators.errors import ConfigError, RowsError
 
@@ -84,3 +85,16 @@ def test_check_rows_codes():
         with pytest.raises(RowsError) as info:
             check_rows(rows, 2)
         assert info.value.code == code
+
+
+def test_state_carries_its_layout_version_and_another_is_refused() -> None:
+    est = estimators.create("frisch", n=3)
+    est.update(np.eye(3))
+    state = est.state()
+    assert state["state_version"] == type(est).state_version == 1
+    assert estimators.from_state(state).state()["data"]["weight"] == 3.0
+    legacy = {k: v for k, v in state.items() if k != "state_version"}   # before versions
+    assert estimators.from_state(legacy).samples == 3
+    with pytest.raises(estimators.StateVersionError) as err:
+        estimators.from_state({**state, "state_version": 2})
+    assert err.value.code == "state_version" and "version 2" in str(err.value)

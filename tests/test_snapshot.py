@@ -123,6 +123,26 @@ def test_records_not_restorable_are_carried_not_lost(tmp_path) -> None:
                       d.sessions["plant-b/y"].estimator.state())
 
 
+def test_state_of_another_layout_is_carried_not_restored(tmp_path, monkeypatch) -> None:
+    """A build whose kind reads a different ``state_version`` refuses the old state by name,
+    keeps the record, and a build that reads it restores it later."""
+    path = tmp_path / "s.snapshot"
+    d = offline_daemon(path)
+    d.add_session("plant-a/x", KIND, CFG).ingest(simulate(60, 2), "p", 0)
+    d.snapshots.write()
+    cls = estimators.get(KIND)
+    monkeypatch.setattr(cls, "state_version", cls.state_version + 1)
+    newer = offline_daemon(path)
+    assert newer.snapshots.restore()["carried"] == 1
+    assert newer.sessions == {}
+    newer.snapshots.write()                               # the record goes along
+    monkeypatch.undo()
+    again = offline_daemon(path)
+    assert again.snapshots.restore()["sessions"] == 1
+    assert same_state(again.sessions["plant-a/x"].estimator.state(),
+                      d.sessions["plant-a/x"].estimator.state())
+
+
 def test_unreadable_snapshot_refuses_to_start(tmp_path, capsys) -> None:
     path = tmp_path / "s.snapshot"
     d = offline_daemon(path)
