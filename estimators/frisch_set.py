@@ -24,7 +24,7 @@ squares (OLS) regressions, one per variable taken as the noisy one:
 
 So one factorisation of ``Sigma`` gives all n vertices (the paper's literal
 formulation needs n determinant ratios and n SVD null spaces, O(n^4); see
-:func:`reference_vertices`).
+:func:`estimators.frisch_reference.reference_vertices`).
 
 The simplex volume [BBRF eq. 8] ``|det [S; 1 ... 1]| / (n-1)!`` also has a
 closed form: the n full coefficient vectors ``a_j = P e_j / P_kj`` are the
@@ -60,8 +60,6 @@ __all__ = [
     "box_volume",
     "frisch_set",
     "kalman_test",
-    "reference_vertices",
-    "simplex_volume_eq8",
     "solution_sets",
     "window_boxes",
 ]
@@ -471,36 +469,3 @@ def frisch_set(cov: np.ndarray, normalize: int) -> FrischSet:
     return FrischSet(ok=True, bounded=bounded, vertices=vertices, lower=lower, upper=upper,
                      max_noise=1.0 / diag_p, simplex_volume=vol, box_volume=box,
                      maxcor_one=margin > 0.0, maxcor_margin=margin)
-
-
-# ------------------------------------------------------------------ reference
-def reference_vertices(cov: np.ndarray, normalize: int) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's literal formulation, for verification and benchmarks only.
-
-    For each j: ``sigma_j^2 = det Sigma / det Sigma_j`` [BBRF eq. 6] and the
-    vertex spans the null space of ``Sigma - sigma_j^2 e_j e_j^T`` [BBRF eq. 10],
-    taken as the right singular vector of the smallest singular value.
-    Returns ``(vertices (n, n-1), max_noise (n,))``.
-    """
-    cov = np.asarray(cov, dtype=np.float64)
-    n = cov.shape[0]
-    free = free_indices(n, normalize)
-    det = np.linalg.det(cov)
-    vertices = np.empty((n, n - 1))
-    noise = np.empty(n)
-    for j in range(n):
-        keep = free_indices(n, j)
-        noise[j] = det / np.linalg.det(cov[np.ix_(keep, keep)])
-        modified = cov.copy()
-        modified[j, j] -= noise[j]
-        a = np.linalg.svd(modified)[2][-1]
-        vertices[j] = a[free] / a[normalize]
-    return vertices, noise
-
-
-def simplex_volume_eq8(vertices: np.ndarray) -> float:
-    """Simplex volume from its vertices by the determinant of eq. 8 [BBRF]."""
-    v = np.asarray(vertices, dtype=np.float64)      # (n, n-1): one vertex per row
-    n = v.shape[0]
-    mat = np.vstack([v.T, np.ones(n)])
-    return abs(float(np.linalg.det(mat))) / math.factorial(n - 1)

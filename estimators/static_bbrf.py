@@ -1,16 +1,8 @@
 """Kind ``bbrf``: the bounding-box recursive Frisch scheme [BBRF].
 
-References
-----------
 [BBRF] Massaroli et al., "A Novel Recursive Linear Estimator Based on the
        Frisch Scheme" (``papers/bbrf-bounding-box-recursive-frisch.txt``).
-[GDS]  Guidorzi, Diversi, Soverini, "Some Issues on Errors-in-Variables
-       Identification", Part I.
-[RFS]  Linden et al., gradient-based recursive Frisch scheme
-       (``papers/rfs-gradient-recursive-frisch.txt``), eq. 24-26 (forgetting).
-[P2]   Jain and Chlamtac, "The P^2 algorithm for dynamic calculation of
-       quantiles and histograms without storing observations", CACM 28(10),
-       1985 (streaming quantiles of the robust intersection).
+The robust intersection's streaming quantiles are in :mod:`estimators.p2_quantile`.
 """
 
 from __future__ import annotations

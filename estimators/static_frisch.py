@@ -8,9 +8,6 @@ References
        Identification", Part I.
 [RFS]  Linden et al., gradient-based recursive Frisch scheme
        (``papers/rfs-gradient-recursive-frisch.txt``), eq. 24-26 (forgetting).
-[P2]   Jain and Chlamtac, "The P^2 algorithm for dynamic calculation of
-       quantiles and histograms without storing observations", CACM 28(10),
-       1985 (streaming quantiles of the robust intersection).
 """
 
 from __future__ import annotations

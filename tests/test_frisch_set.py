@@ -16,12 +16,11 @@ import math
 import numpy as np
 import pytest
 
+from estimators.frisch_reference import reference_vertices, simplex_volume_eq8
 from estimators.frisch_set import (
     box_volume,
     frisch_set,
     kalman_test,
-    reference_vertices,
-    simplex_volume_eq8,
     solution_sets,
     window_boxes,
 )

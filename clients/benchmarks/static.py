@@ -18,7 +18,7 @@ from collections.abc import Callable
 import numpy as np
 
 import estimators
-from estimators.frisch_set import reference_vertices
+from estimators.frisch_reference import reference_vertices
 from estimators.static import bbrf_paper_rows, paper_noise_variances
 
 from . import Case
