@@ -203,6 +203,7 @@ class Daemon(EstimateQueries):
             self.state_bytes += size
             self.sessions[name] = sess
             self._generation += 1
+            self._match_cache.clear()
             self._by_samples_key[wire.channel_key(self.prefix, name, "samples")] = sess
             self.counters["creates"] += 1
         return sess
@@ -213,6 +214,7 @@ class Daemon(EstimateQueries):
             if sess is None:
                 raise DaemonError("unknown_session", f"no session {name!r}")
             self._generation += 1
+            self._match_cache.clear()       # and hold no reference to the deleted session
             self._by_samples_key.pop(wire.channel_key(self.prefix, name, "samples"), None)
             self.state_bytes -= sess.state_bytes
             self.counters["deletes"] += 1

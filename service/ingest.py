@@ -6,7 +6,8 @@ zenoh ``FifoChannel`` in Rust, so receiving a sample never needs the GIL
 worker and the queryables for the interpreter). One worker thread pulls the
 channel in bulk with ``try_recv``. When the channel is full, zenoh's
 reception waits, which back-pressures ``BLOCK`` publishers through TCP:
-memory stays bounded and nothing is dropped.
+nothing is dropped, and memory is bounded by ``max_channel_messages``
+samples in the channel plus ``max_pending_bytes`` in the worker's pass.
 
 For every session the worker checks each message (schema, width, sequence
 numbers) on its own, then joins the rows of that session's valid messages
@@ -18,9 +19,6 @@ Every kind gives the same estimate for any split of a stream into batches
 rounding. When a group is rejected (a NaN in one message, say), the worker
 applies its messages one by one, so only the bad message is refused. Order
 within a session is kept, because there is only one worker.
-
-``submit`` queues a message from Python (in-process callers and tests); the
-worker takes those too.
 """
 
 from __future__ import annotations
@@ -115,15 +113,14 @@ class IngestWorker:
     def __init__(self, daemon: Daemon) -> None:
         self.daemon = daemon
         self.queue: collections.deque = collections.deque()
-        self._wake = threading.Event()
-        self._idle = False
+        self._wake = threading.Event()   # set by stop()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="frischd-ingest", daemon=True)
         self.passes = 0
         self.busy_seconds = 0.0
         # written by one thread each, so their difference needs no lock
-        self.bytes_in = 0            # by submit (the zenoh thread)
-        self.bytes_out = 0           # by the worker
+        self.bytes_in = 0            # payload bytes taken from the channel
+        self.bytes_out = 0           # payload bytes processed
         self.waits = 0               # passes that left samples waiting (back-pressure)
         self.max_pending_bytes = daemon.cfg.limits.max_pending_bytes
         self._source: Any = None     # the samples subscriber's channel (zenoh Handler)
@@ -132,19 +129,6 @@ class IngestWorker:
     def attach(self, handler: Any) -> None:
         """Pull samples from ``handler`` (a zenoh ``FifoChannel`` handler) from now on."""
         self._source = handler
-
-    def submit(self, key: str, payload: bytes) -> None:
-        """Queue one message from Python. Past ``max_pending_bytes`` queued, wait."""
-        self.bytes_in += len(payload)
-        self.queue.append((key, payload))
-        if self._idle:
-            self._wake.set()
-        if self.bytes_in - self.bytes_out > self.max_pending_bytes:
-            self.waits += 1
-            while (self.bytes_in - self.bytes_out > self.max_pending_bytes
-                   and not self._stop.is_set()):
-                self._wake.set()
-                time.sleep(0.001)
 
     def start(self) -> None:
         self._thread.start()
@@ -211,12 +195,8 @@ class IngestWorker:
             if len(q) < SMALL_PASS and not full and not self._stop.is_set():
                 # Light load: let samples gather in zenoh's channel for up to MAX_WAIT
                 # (bigger groups per session, one update each; 200 wake-ups a second
-                # at most, so an idle worker barely touches the GIL). submit() wakes
-                # the worker at once.
-                self._idle = True
+                # at most, so an idle worker barely touches the GIL).
                 self._wake.wait(MAX_WAIT)
-                self._idle = False
-                self._wake.clear()
                 full = self._pull()
             if not q:
                 if self._stop.is_set():
