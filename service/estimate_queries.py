@@ -84,12 +84,18 @@ class EstimateQueries:
         return body
 
 
-def _float_param(params: Any, name: str, default: float, limit: float) -> float:
+def _param(params: Any, name: str) -> Any:
+    """A query parameter's raw value, or None when it is absent or empty."""
     try:
         value = params.get(name)
     except Exception:
-        value = None
-    if value in (None, ""):
+        return None
+    return None if value in (None, "") else value
+
+
+def _float_param(params: Any, name: str, default: float, limit: float) -> float:
+    value = _param(params, name)
+    if value is None:
         return default
     try:
         x = float(value)
@@ -102,11 +108,8 @@ def _float_param(params: Any, name: str, default: float, limit: float) -> float:
 
 
 def _int_param(params: Any, name: str, default: int) -> int:
-    try:
-        value = params.get(name)
-    except Exception:
-        value = None
-    if value in (None, ""):
+    value = _param(params, name)
+    if value is None:
         return default
     try:
         return max(0, int(value))
