@@ -101,6 +101,10 @@ class Estimator:
     #: shape, so that an old snapshot is refused by name (and carried) instead of
     #: being restored wrongly.
     state_version: ClassVar[int] = 1
+    #: Modules the kind imports lazily on its update/estimate path (scipy: ~75 MB
+    #: of RSS). The daemon imports them when a session is created, so the first
+    #: update does not stall the ingest worker for the import.
+    preload: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, **config: Any) -> None:
         self.config = self.ConfigClass.from_dict(config)

@@ -161,6 +161,7 @@ class BlindFIR(Estimator):
     """Blind two-channel FIR identification in unbalanced noise (Frisch scheme)."""
 
     kind: ClassVar[str] = "blind-fir"
+    preload = ("scipy.optimize",)
     ConfigClass: ClassVar[type[Config]] = BlindFIRConfig
     row_recursive: ClassVar[bool] = True
     columns: ClassVar[str] = "y1, y2"

@@ -27,6 +27,7 @@ class FrischColoured(_ColouredBase):
     """
 
     kind = "frisch-coloured"
+    preload = ("scipy.optimize",)
     row_recursive = True
 
     def _update(self, x: np.ndarray) -> None:

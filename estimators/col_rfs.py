@@ -45,6 +45,7 @@ class RfsColoured(_ColouredBase):
     """
 
     kind = "rfs-coloured"
+    preload = ("scipy.optimize",)
     row_recursive = True
     step_fraction = 0.1
 

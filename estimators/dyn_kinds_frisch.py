@@ -181,6 +181,7 @@ class FrischDynamic(_FrischBase):
     """
 
     kind = "frisch-dynamic"
+    preload = ("scipy.optimize",)
     ConfigClass = FrischDynamicConfig
     row_recursive = True    # the moments are split-invariant bit for bit; solved on request
     invalid_configs = _FRISCH_ERRORS
@@ -225,6 +226,7 @@ class Rafs(_FrischBase):
     """
 
     kind = "rafs"
+    preload = ("scipy.optimize",)
     ConfigClass = RafsConfig
     row_recursive = True
     invalid_configs = _FRISCH_ERRORS + [({"solve_every": 0}, "solve_every")]

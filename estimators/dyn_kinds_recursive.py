@@ -180,6 +180,7 @@ class RFS(_ArxExample, Estimator):
     """
 
     kind = "rfs"
+    preload = ("scipy.optimize", "scipy.linalg.blas")
     ConfigClass = RfsConfig
     row_recursive = True
     columns = "u, y (one row per time step)"

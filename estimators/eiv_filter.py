@@ -255,6 +255,7 @@ class EIVFilter(Estimator):
     """Optimal EIV filtering of [u, y] for a known model and noise covariance."""
 
     kind: ClassVar[str] = "eiv-filter"
+    preload = ("scipy.linalg",)
     ConfigClass: ClassVar[type[Config]] = EIVFilterConfig
     row_recursive: ClassVar[bool] = True
     columns: ClassVar[str] = "u, y"

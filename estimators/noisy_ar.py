@@ -217,6 +217,7 @@ class NoisyAR(Estimator):
     """Noisy AR(n): Frisch family of singular covariances + high-order Yule-Walker choice."""
 
     kind: ClassVar[str] = "noisy-ar"
+    preload = ("scipy.optimize",)
     ConfigClass: ClassVar[type[Config]] = NoisyARConfig
     row_recursive: ClassVar[bool] = True
     columns: ClassVar[str] = "y"

@@ -271,6 +271,7 @@ class FrischPair(Estimator):
     """Criterion 1: unique Frisch solution from two independent experiments."""
 
     kind: ClassVar[str] = "frisch-pair"
+    preload = ("scipy.optimize",)
     ConfigClass: ClassVar[type[Config]] = PairConfig
     row_recursive: ClassVar[bool] = True
     columns: ClassVar[str] = "g, x1..xn (g = 0 or 1: which experiment)"

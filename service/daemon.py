@@ -9,6 +9,7 @@ every session (1000 per-session queryables measured 20x slower here).
 
 from __future__ import annotations
 
+import importlib
 import os
 import socket
 import sys
@@ -182,6 +183,8 @@ class Daemon(EstimateQueries):
     def insert_session(self, name: str, est: estimators.Estimator, *,
                        state_bytes: int | None = None) -> Session:
         lim = self.cfg.limits
+        for module in type(est).preload:     # here, not in the ingest worker's first update
+            importlib.import_module(module)
         # the kind's arrays only (state() would also copy the config: 10x slower)
         size = state_nbytes(est._get_state()) if state_bytes is None else state_bytes
         if size > lim.max_state_bytes:
