@@ -30,12 +30,17 @@ def publish_loop(d: Daemon) -> None:
     interval = max(d.cfg.publish_interval, 1.0 / d.cfg.limits.max_publish_rate)
     z = d.zsession
     wait = interval
+    cpu = 0.0
     while not d._stop.wait(wait):
-        # budget: publication passes take at most PUBLISH_SHARE of the daemon's time
-        wait = max(interval, d.publish_cycle * (1 - PUBLISH_SHARE) / PUBLISH_SHARE)
+        # budget: publication passes take at most PUBLISH_SHARE of the daemon's time.
+        # The pass's CPU time counts, not its wall time: under ingest, a pass spends
+        # most of its wall time waiting for the GIL, and budgeting that stretched the
+        # publication period to ~0.5 s at 50k samples/s over 100 sessions.
+        wait = max(interval, cpu * (1 - PUBLISH_SHARE) / PUBLISH_SHARE)
         with d._reg_lock:
             sessions = list(d.sessions.values())
         t0 = time.time()
+        c0 = time.thread_time()
         lag = 0.0
         last_yield = time.perf_counter()
         for sess in sessions:
@@ -70,6 +75,7 @@ def publish_loop(d: Daemon) -> None:
                          session=sess.name, code="internal", message=repr(exc))
         d.publish_lag = lag
         d.publish_cycle = time.time() - t0
+        cpu = time.thread_time() - c0
 
 
 def without_stream(est: dict[str, Any]) -> dict[str, Any]:
