@@ -33,8 +33,8 @@ def publish_loop(d: Daemon) -> None:
     cpu = 0.0
     while not d._stop.wait(wait):
         # budget: publication passes take at most PUBLISH_SHARE of the daemon's time.
-        # The pass's CPU time counts, not its wall time: under ingest, a pass spends
-        # most of its wall time waiting for the GIL, and budgeting that stretched the
+        # The pass's CPU time counts, not its wall time: under ingest a pass's wall
+        # time includes waiting for the GIL, and budgeting it stretched the
         # publication period to ~0.5 s at 50k samples/s over 100 sessions.
         wait = max(interval, cpu * (1 - PUBLISH_SHARE) / PUBLISH_SHARE)
         with d._reg_lock:
