@@ -1,18 +1,7 @@
 """Static Frisch-scheme estimators: kinds ``frisch`` and ``bbrf``.
 
-References
-----------
-[BBRF] Massaroli et al., "A Novel Recursive Linear Estimator Based on the
-       Frisch Scheme" (``papers/bbrf-bounding-box-recursive-frisch.txt``).
-[GDS]  Guidorzi, Diversi, Soverini, "Some Issues on Errors-in-Variables
-       Identification", Part I.
-[RFS]  Linden et al., gradient-based recursive Frisch scheme
-       (``papers/rfs-gradient-recursive-frisch.txt``), eq. 24-26 (forgetting).
-[P2]   Jain and Chlamtac, "The P^2 algorithm for dynamic calculation of
-       quantiles and histograms without storing observations", CACM 28(10),
-       1985 (streaming quantiles of the robust intersection).
-
-The relation is ``a_1 x_1 + ... + a_n x_n = 0`` [BBRF eq. 1]; one coefficient
+The relation is ``a_1 x_1 + ... + a_n x_n = 0`` [BBRF eq. 1] (BBRF paper:
+``papers/bbrf-bounding-box-recursive-frisch.txt``); one coefficient
 (``normalize``, default the last, as in the paper) is fixed to 1 and the
 estimates concern the n-1 others. The solution-set mathematics (OLS vertices,
 Kalman's Maxcor test, simplex and box volumes) is in :mod:`estimators.frisch_set`.
@@ -22,7 +11,8 @@ Modules: :mod:`estimators.static_frisch` (kind ``frisch``),
 (the paper's experiment), :mod:`estimators.static_common` (shared config
 checks and estimate entries), :mod:`estimators.moments` (weighted moments,
 RFS eq. 24-26) and :mod:`estimators.p2_quantile` (the robust intersection's
-quantiles). Importing this module registers both kinds.
+quantiles). Importing this module registers both kinds. Each module lists
+the papers it implements.
 """
 
 from __future__ import annotations
