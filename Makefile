@@ -1,5 +1,5 @@
 # Two commands a newcomer needs: `make run` and `make test`.
-PYTHON ?= python3.11
+PYTHON ?= $(shell for p in python3.13 python3.12 python3.11 python3; do command -v $$p >/dev/null 2>&1 && $$p -c "import sys; sys.exit(sys.version_info < (3, 11))" 2>/dev/null && { echo $$p; break; }; done)
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
@@ -19,11 +19,11 @@ run: $(STAMP)
 	$(BIN)/frischd --demo
 
 test: $(STAMP)
-	$(BIN)/ruff check estimators service clients wire tests scripts
+	$(BIN)/ruff check src estimators service clients wire tests scripts
 	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 lint: $(STAMP)
-	$(BIN)/ruff check estimators service clients wire tests scripts
+	$(BIN)/ruff check src estimators service clients wire tests scripts
 
 bench: $(STAMP)
 	$(BIN)/frisch bench

@@ -16,16 +16,16 @@ import time
 from typing import Any
 
 import numpy as np
+from frisch.wire.summary import fmt_number, summary
 
-import wire
-from wire.summary import fmt_number, summary
+from frisch import wire
 
 from . import simulate
 from .client import DEFAULT_ENDPOINT, Client, FrischError
 from .table import render
 from .watch_view import add_watch_arguments
 
-EXTRA_COMMANDS = ("clients.loadgen", "clients.plot")
+EXTRA_COMMANDS = ("frisch.clients.loadgen", "frisch.clients.plot")
 
 
 def parse_set(items: list[str] | None) -> dict[str, Any]:
@@ -206,7 +206,7 @@ def cmd_status(args: argparse.Namespace) -> int:
 
 
 def cmd_kinds(args: argparse.Namespace) -> int:
-    import estimators
+    from frisch import estimators
 
     info = estimators.kinds()
     if args.json:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-import wire
+from frisch import wire
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 

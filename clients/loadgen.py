@@ -29,7 +29,7 @@ import time
 import uuid
 from typing import Any
 
-import wire
+from frisch import wire
 
 from .client import Client, FrischError
 from .loadgen_args import (

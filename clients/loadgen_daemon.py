@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import wire
+from frisch import wire
 
 from .client import Client, FrischError
 from .loadgen_stats import ProcProbe
@@ -144,6 +144,6 @@ def find_pid(status: dict[str, Any]) -> tuple[int | None, str]:
     if sep and tail.isdigit() and head == socket.gethostname():
         probe = ProcProbe(int(tail))
         cmd = probe.cmdline()
-        if probe.available() and ("frischd" in cmd or "service.main" in cmd):
+        if probe.available() and ("frischd" in cmd or "frisch.service.main" in cmd):
             return int(tail), "daemon id <hostname>-<pid>"
     return None, "the daemon's status has no pid (spawn it with --spawn-daemon to measure it)"

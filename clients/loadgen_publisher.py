@@ -26,7 +26,7 @@ from typing import Any
 import msgpack
 import numpy as np
 
-import wire
+from frisch import wire
 
 from .loadgen_stats import Decimator
 
@@ -70,7 +70,7 @@ def ring_rows(rows: int) -> int:
 
 
 def make_data(kind: str, config: dict[str, Any], n_rows: int, seed: int) -> np.ndarray:
-    import estimators
+    from frisch import estimators
 
     rng = np.random.default_rng(seed)
     data = np.asarray(estimators.get(kind).simulate(dict(config), n_rows, rng), dtype=np.float64)

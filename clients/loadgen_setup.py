@@ -11,7 +11,7 @@ import time
 from collections import deque
 from typing import Any
 
-import wire
+from frisch import wire
 
 from .client import Client
 
@@ -55,7 +55,7 @@ def pipelined(client: Client, items: list[tuple[str, bytes | None]], *, window: 
 
 def resolve_config(kind: str, overrides: dict[str, Any]) -> dict[str, Any]:
     """The kind's example config with ``--set`` values on top."""
-    import estimators
+    from frisch import estimators
 
     cls = estimators.get(kind)
     try:

@@ -14,7 +14,7 @@ import time
 import traceback
 from typing import Any
 
-import wire
+from frisch import wire
 
 
 def sink_main(conn: Any, spec: dict[str, Any]) -> None:

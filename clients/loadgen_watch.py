@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-import wire
+from frisch import wire
 
 MAX_ARRIVALS = 2_000_000       # estimate publications kept for the update latency
 

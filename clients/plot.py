@@ -107,7 +107,7 @@ def _draw_view(fig: Any, series: list[Series], view: str, *, truth: Any,
 
 def _draw_status(fig: Any, series: list[Series], why: str) -> None:
     """A text panel: each session's one-line summary (not ready yet, reason)."""
-    from wire.summary import summary
+    from frisch.wire.summary import summary
 
     ax = fig.add_subplot(1, 1, 1)
     ax.axis("off")
@@ -201,7 +201,7 @@ def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
         description="Draw the estimate(s) of the sessions matching KEYEXPR: the simplex and "
                     "box of static kinds, bounds/volumes over time, parameters and noise "
                     "variances over time (several sessions overlaid), or the admissible curve "
-                    "of frisch-dynamic. Needs the plot extra: pip install 'frisch[plot]'.")
+                    "of frisch-dynamic. Needs the plot extra: pip install 'frisch-eiv[plot]'.")
     s.add_argument("keyexpr", help="session name or key expression (several sessions are "
                                    "drawn on one figure)")
     s.add_argument("--out", "-o", required=True, metavar="FILE.png", help="PNG to write")

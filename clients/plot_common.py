@@ -21,7 +21,7 @@ from typing import IO, Any
 
 import numpy as np
 
-INSTALL_HINT = ("plotting needs matplotlib, an optional extra: pip install 'frisch[plot]' "
+INSTALL_HINT = ("plotting needs matplotlib, an optional extra: pip install 'frisch-eiv[plot]' "
                 "(or pip install matplotlib)")
 
 # Noise-variance keys, in the order a truth vector lists them after the parameters
@@ -38,7 +38,7 @@ COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e
 
 
 class PlotUnavailable(RuntimeError):
-    """matplotlib is not installed (``pip install 'frisch[plot]'``)."""
+    """matplotlib is not installed (``pip install 'frisch-eiv[plot]'``)."""
 
 
 class PlotError(ValueError):

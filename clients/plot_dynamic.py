@@ -18,8 +18,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-
-from wire.summary import main_value
+from frisch.wire.summary import main_value
 
 from .plot_common import (
     COMPANION_KEYS,

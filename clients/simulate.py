@@ -32,7 +32,7 @@ def scenario_names() -> list[str]:
 def rows_for(scenario: str, n_rows: int, rng: np.random.Generator, *,
              kind: str | None = None, config: dict[str, Any] | None = None) -> np.ndarray:
     """``n_rows`` rows of ``scenario``; ``session`` uses ``kind``/``config`` given."""
-    import estimators
+    from frisch import estimators
 
     if scenario == "session":
         if kind is None:

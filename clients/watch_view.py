@@ -22,8 +22,8 @@ import threading
 import time
 from typing import Any
 
-from wire.summary import flags as est_flags
-from wire.summary import fmt_number, main_value, summary
+from frisch.wire.summary import flags as est_flags
+from frisch.wire.summary import fmt_number, main_value, summary
 
 from .sparkline import sparkline
 from .table import render

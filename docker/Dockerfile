@@ -15,6 +15,7 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 
 WORKDIR /app
 COPY pyproject.toml README.md ./
+COPY src ./src
 COPY wire ./wire
 COPY estimators ./estimators
 COPY service ./service

@@ -22,16 +22,12 @@ volume against the total simplex of all data.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
+from frisch.estimators.static import bbrf_paper_rows, paper_alpha, paper_noise_variances  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-import estimators  # noqa: E402
-from estimators.static import bbrf_paper_rows, paper_alpha, paper_noise_variances  # noqa: E402
+from frisch import estimators  # noqa: E402
 
 CHUNK_WINDOWS = 20_000
 EARLY = 100          # windows fed one at a time, so the crossing window is exact

@@ -40,12 +40,12 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
-import estimators  # noqa: E402
-from clients import cli  # noqa: E402
-from clients.client import Client  # noqa: E402
-from clients.watch_view import WatchState, render_frame  # noqa: E402
+from frisch.clients import cli  # noqa: E402
+from frisch.clients.client import Client  # noqa: E402
+from frisch.clients.watch_view import WatchState, render_frame  # noqa: E402
+
+from frisch import estimators  # noqa: E402
 
 PAPER_ALPHA = "[1.5,1.2]"                                    # BBRF Sec. IV
 RFS_TRUTH = "[-1.5,0.7,1,0.5,4,1]"                           # RFS eq. 51
@@ -66,7 +66,7 @@ def spawned_daemon(history: int) -> Iterator[str]:
     """A frischd on a free loopback port; yields its endpoint, stops it at exit."""
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
-    cmd = [sys.executable, "-m", "service.main", "--id", f"figures-{os.getpid()}",
+    cmd = [sys.executable, "-m", "frisch.service.main", "--id", f"figures-{os.getpid()}",
            "--listen", ep, "--publish-interval", "0.02", "--history", str(history),
            "--log-level", "warn"]
     proc = subprocess.Popen(cmd, cwd=ROOT)

@@ -29,10 +29,10 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
-import wire  # noqa: E402
-from clients.loadgen_daemon import SpawnedDaemon  # noqa: E402
+from frisch.clients.loadgen_daemon import SpawnedDaemon  # noqa: E402
+
+from frisch import wire  # noqa: E402
 
 LINE = re.compile(r"^(?P<stack>.*) (?P<count>\d+)$")
 THREAD = re.compile(r"^thread \((?P<tid>[^)]*)\)(?::\s*(?P<name>.*))?$")

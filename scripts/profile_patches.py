@@ -34,7 +34,6 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 SCENARIOS: dict[str, list[str]] = {
     "ingest1": ["--sessions", "1", "--rows", "1", "--watchers", "0"],
@@ -54,10 +53,10 @@ PRIMARY = {
 
 
 def patch(names: set[str]) -> None:
+    import frisch.service.daemon as dm
     import zenoh
 
-    import service.daemon as dm
-    import wire
+    from frisch import wire
 
     if "si" in names:
         sys.setswitchinterval(float(os.environ.get("FRISCH_SI", "0.0005")))
@@ -114,12 +113,12 @@ def run_daemon(argv: list[str]) -> int:
     names = set(filter(None, os.environ.get("FRISCH_PATCH", "").split(",")))
     patch(names)
     print(f"frischd patches: {sorted(names)}", file=sys.stderr)
-    from service.main import main
+    from frisch.service.main import main
     return main(argv)
 
 
 def ab(scenario: str, variants: list[str], repeat: int, duration: float) -> int:
-    from clients.loadgen_daemon import free_port
+    from frisch.clients.loadgen_daemon import free_port
 
     frisch = str(Path(sys.executable).parent / "frisch")
     results: dict[str, list[float]] = {v: [] for v in variants}

@@ -16,8 +16,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from clients.benchmarks import time_per_update
-from clients.benchmarks.dynamic import BATCH, ORDERS, _feeder
+from frisch.clients.benchmarks import time_per_update
+from frisch.clients.benchmarks.dynamic import BATCH, ORDERS, _feeder
 
 
 def main() -> None:

@@ -12,7 +12,7 @@ import os
 import socket
 from typing import Any
 
-import wire
+from frisch import wire
 
 
 @dataclasses.dataclass

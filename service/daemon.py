@@ -20,8 +20,7 @@ from typing import Any
 
 import zenoh
 
-import estimators
-import wire
+from frisch import estimators, wire
 
 from . import logs
 from .config import DaemonConfig

@@ -11,10 +11,9 @@ import time
 
 import numpy as np
 import zenoh
+from frisch.wire.summary import summary
 
-import estimators
-import wire
-from wire.summary import summary
+from frisch import estimators, wire
 
 from .daemon import Daemon
 

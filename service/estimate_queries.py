@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import zenoh
 
-import wire
+from frisch import wire
 
 from . import logs
 from .errors import DaemonError

@@ -32,8 +32,7 @@ from typing import TYPE_CHECKING, Any
 import msgpack
 import numpy as np
 
-import estimators
-import wire
+from frisch import estimators, wire
 
 from . import logs
 

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-import estimators
+from frisch import estimators
 
 SLOW_ESTIMATE = 0.005   # seconds: slower estimates are solved outside the session lock
 

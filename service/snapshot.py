@@ -29,8 +29,7 @@ import time
 import zlib
 from typing import TYPE_CHECKING, Any
 
-import estimators
-import wire
+from frisch import estimators, wire
 
 from . import logs
 

@@ -15,7 +15,7 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-from clients.client import Client, FrischError
+from frisch.clients.client import Client, FrischError
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -38,7 +38,7 @@ class DaemonProcess:
                  env: dict[str, str] | None = None) -> None:
         self.port = port if port is not None else (free_port() if listen else None)
         self.id = daemon_id or f"test-{os.getpid()}-{self.port}"
-        cmd = [sys.executable, "-m", "service.main", "--id", self.id, *args]
+        cmd = [sys.executable, "-m", "frisch.service.main", "--id", self.id, *args]
         if listen:
             cmd += ["--listen", endpoint(self.port)]
         elif "--no-listen" not in args:

@@ -9,13 +9,14 @@ import time
 
 import numpy as np
 
-import estimators
+from frisch import estimators
 from tests.compare import assert_close
 from tests.e2e_support import ROOT, DaemonProcess, connect_client
 
 
 def frisch(proc, *args: str, check: bool = True) -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "clients.cli", *args[:1], "--connect", proc.endpoint, *args[1:]]
+    cmd = [sys.executable, "-m", "frisch.clients.cli", *args[:1],
+           "--connect", proc.endpoint, *args[1:]]
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=60)
     if check and out.returncode != 0:
         raise AssertionError(f"{cmd} -> {out.returncode}\n{out.stdout}\n{out.stderr}")

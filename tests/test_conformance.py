@@ -15,8 +15,7 @@ import msgpack
 import numpy as np
 import pytest
 
-import estimators
-import wire
+from frisch import estimators, wire
 from tests.compare import assert_close as _assert_close
 from tests.compare import same_state as _same_state
 

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+from frisch.service import daemon as daemon_mod
+from frisch.service.config import DaemonConfig
+from frisch.service.daemon import Daemon
 
-import estimators
-import wire
-from service import daemon as daemon_mod
-from service.config import DaemonConfig
-from service.daemon import Daemon
+from frisch import estimators, wire
 
 
 def _daemon() -> Daemon:

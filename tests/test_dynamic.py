@@ -10,11 +10,11 @@ import math
 
 import numpy as np
 import pytest
+from frisch.estimators.dyn_frisch import FrischProblem, extract_blocks
+from frisch.estimators.dyn_moments import Layout, WindowMoments
+from frisch.estimators.dynamic import PAPER_A, PAPER_B, arx_rows
 
-import estimators
-from estimators.dyn_frisch import FrischProblem, extract_blocks
-from estimators.dyn_moments import Layout, WindowMoments
-from estimators.dynamic import PAPER_A, PAPER_B, arx_rows
+from frisch import estimators
 
 TRUE = np.r_[PAPER_A, PAPER_B]          # eq. 51: theta
 TRUE_SY, TRUE_SU = 4.0, 1.0             # eq. 51: sigma_y, sigma_u
@@ -285,7 +285,7 @@ def population_sw(lay: Layout, a, bs, su, sy, s0: float = 1.0, n_imp: int = 3000
 @pytest.mark.parametrize("m", [1, 2])
 def test_population_covariances_give_the_true_system(criterion, m):
     """Theorem 1: P* lies on S(Sigma) and each criterion vanishes there (eq. 19, 22, 36)."""
-    from estimators.dyn_frisch import solve_blocks, window_lags
+    from frisch.estimators.dyn_frisch import solve_blocks, window_lags
 
     bs = [PAPER_B] if m == 1 else [PAPER_B, (1.5, -1.2)]
     su = [TRUE_SU] if m == 1 else [0.3, 0.3]
@@ -334,7 +334,7 @@ def test_miso_two_inputs():
 
 
 def test_frisch_dynamic_solves_once_per_sample_count(monkeypatch):
-    import estimators.dyn_kinds_frisch as dyn  # where FrischDynamic looks up solve_blocks
+    import frisch.estimators.dyn_kinds_frisch as dyn  # where FrischDynamic looks up solve_blocks
 
     calls = []
     real = dyn.solve_blocks

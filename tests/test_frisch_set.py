@@ -15,16 +15,15 @@ import math
 
 import numpy as np
 import pytest
-
-from estimators.frisch_reference import reference_vertices, simplex_volume_eq8
-from estimators.frisch_set import (
+from frisch.estimators.frisch_reference import reference_vertices, simplex_volume_eq8
+from frisch.estimators.frisch_set import (
     box_volume,
     frisch_set,
     kalman_test,
     solution_sets,
     window_boxes,
 )
-from estimators.static import bbrf_paper_rows, paper_noise_variances
+from frisch.estimators.static import bbrf_paper_rows, paper_noise_variances
 
 
 def _random_spd(rng: np.random.Generator, n: int) -> np.ndarray:

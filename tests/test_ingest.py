@@ -3,11 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from frisch.service.config import DaemonConfig
+from frisch.service.daemon import Daemon
 
-import estimators
-import wire
-from service.config import DaemonConfig
-from service.daemon import Daemon
+from frisch import estimators, wire
 from tests.compare import assert_close
 from tests.e2e_support import running_daemon
 

@@ -16,13 +16,12 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
+from frisch.clients.client import FrischError
+from frisch.service.config import DaemonConfig, Limits
+from frisch.service.daemon import Daemon, DaemonError
+from frisch.service.main import build_parser, config_from_args
 
-import estimators
-import wire
-from clients.client import FrischError
-from service.config import DaemonConfig, Limits
-from service.daemon import Daemon, DaemonError
-from service.main import build_parser, config_from_args
+from frisch import estimators, wire
 from tests.e2e_support import connect_client, endpoint, free_port
 
 KIND = "noisy-ar"
@@ -126,7 +125,7 @@ def test_registry_limits_are_errors_and_leave_nothing_behind() -> None:
 
 
 def test_state_size_limits() -> None:
-    from service.limits import state_nbytes
+    from frisch.service.limits import state_nbytes
 
     size = state_nbytes(estimators.create(KIND, n=2).state()["data"])   # the kind's arrays
     assert size > 100

@@ -11,13 +11,12 @@ import urllib.request
 
 import numpy as np
 import pytest
+from frisch.service import logs
+from frisch.service.config import DaemonConfig
+from frisch.service.daemon import Daemon
+from frisch.service.metrics import Metrics
 
-import estimators
-import wire
-from service import logs
-from service.config import DaemonConfig
-from service.daemon import Daemon
-from service.metrics import Metrics
+from frisch import estimators, wire
 from tests.e2e_support import connect_client, endpoint, free_port
 
 KIND = "noisy-ar"
@@ -47,7 +46,7 @@ def test_rates_are_counter_deltas(monkeypatch) -> None:
     d = Daemon(DaemonConfig(id="m-unit", listen=[]))
     m = Metrics(d)
     clock = [100.0]
-    monkeypatch.setattr("service.metrics.time.monotonic", lambda: clock[0])
+    monkeypatch.setattr("frisch.service.metrics.time.monotonic", lambda: clock[0])
     m._prev = (100.0, m._counts())
     d.counters.update(samples=5000, messages=50, queries=7, errors=2)
     clock[0] = 102.0

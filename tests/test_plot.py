@@ -19,10 +19,10 @@ from typing import Any
 import matplotlib  # noqa: F401  (the plot extra: make test installs it, pip install '.[plot]')
 import numpy as np
 import pytest
+from frisch.clients import plot
+from frisch.clients.plot_common import PlotError, PlotUnavailable, parse_size, series_of, truth_for
 
-import estimators
-from clients import plot
-from clients.plot_common import PlotError, PlotUnavailable, parse_size, series_of, truth_for
+from frisch import estimators
 
 KINDS = sorted(estimators.kinds())
 SIZE = (480, 360)
@@ -244,20 +244,20 @@ def test_no_estimate_is_a_clear_error() -> None:
 def test_missing_matplotlib_gives_the_install_hint(monkeypatch: pytest.MonkeyPatch) -> None:
     for mod in ("matplotlib", "matplotlib.figure", "matplotlib.backends.backend_agg"):
         monkeypatch.setitem(sys.modules, mod, None)
-    with pytest.raises(PlotUnavailable, match=r"frisch\[plot\]"):
+    with pytest.raises(PlotUnavailable, match=r"frisch-eiv\[plot\]"):
         plot.render_png([body_for("frisch" if "frisch" in KINDS else KINDS[0])], io.BytesIO())
 
 
 def test_cli_and_daemon_do_not_import_matplotlib() -> None:
-    code = ("import sys, clients.cli, service.daemon, service.main; "
-            "clients.cli.build_parser(); "
+    code = ("import sys, frisch.clients.cli, frisch.service.daemon, frisch.service.main; "
+            "frisch.clients.cli.build_parser(); "
             "assert 'matplotlib' not in sys.modules, 'matplotlib imported'")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
 
 
 # ------------------------------------------------------------------ figure helpers
 def plot_figure(bodies: list[dict[str, Any]], **kw: Any) -> Any:
-    from clients.plot_common import new_figure
+    from frisch.clients.plot_common import new_figure
 
     fig = new_figure(SIZE, 100.0)
     plot.draw(fig, bodies, **kw)

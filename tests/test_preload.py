@@ -11,12 +11,12 @@ import sys
 import numpy as np
 import pytest
 
-import estimators
+from frisch import estimators
 
 CHILD = r"""
 import importlib, json, sys
 import numpy as np
-import estimators
+from frisch import estimators
 kind, path = sys.argv[1], sys.argv[2]
 cls = estimators.get(kind)
 rows = np.load(path)

@@ -29,10 +29,9 @@ from typing import Any
 import numpy as np
 import pytest
 import zenoh
+from frisch.clients.client import Client, FrischError
 
-import estimators
-import wire
-from clients.client import Client, FrischError
+from frisch import estimators, wire
 from tests.e2e_support import ROOT, free_port
 
 SECURITY = ROOT / "docker" / "security"
@@ -52,7 +51,7 @@ def install_config(name: str, tmp: Path) -> Path:
 def frischd(args: list[str], log: Path, connect: Any) -> Iterator[subprocess.Popen]:
     """A frischd subprocess; ``connect()`` must return a Client able to read its status."""
     daemon_id = f"sec-{os.getpid()}-{free_port()}"
-    cmd = [sys.executable, "-m", "service.main", "--id", daemon_id, *args]
+    cmd = [sys.executable, "-m", "frisch.service.main", "--id", daemon_id, *args]
     with open(log, "w") as fh:
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=fh, stderr=fh)
     try:

@@ -16,10 +16,9 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
-
-from clients.cli import build_parser as frisch_parser
-from service.main import build_parser as frischd_parser
-from service.main import config_from_args
+from frisch.clients.cli import build_parser as frisch_parser
+from frisch.service.main import build_parser as frischd_parser
+from frisch.service.main import config_from_args
 
 DOCKER = Path(__file__).resolve().parent.parent / "docker"
 
@@ -128,9 +127,11 @@ def test_dockerfile_installs_the_project_and_runs_frischd() -> None:
     cfg = daemon_config(json.loads(cmd.group(1)))
     assert cfg.mode == "client" and cfg.snapshot.startswith("/data/")
     pyproject = (DOCKER.parent / "pyproject.toml").read_text()
-    packages = re.search(r"include = \[(.*?)\]", pyproject).group(1)
+    mapping = re.search(r"\[tool\.setuptools\.package-dir\]\n(.*?)(?:\n\n|\Z)", pyproject, re.S)
     ignore = (DOCKER / "Dockerfile.dockerignore").read_text()
-    for pkg in re.findall(r'"(\w+)\*"', packages):
+    folders = {v.split("/")[0] for v in re.findall(r'= "([\w/]+)"', mapping.group(1))}
+    assert {"src", "wire", "estimators", "service", "clients"} <= folders
+    for pkg in sorted(folders):
         assert re.search(rf"^COPY {pkg} \./{pkg}$", text, re.M), f"Dockerfile misses {pkg}/"
         assert f"!{pkg}/**" in ignore, f"dockerignore excludes {pkg}/"
         assert (DOCKER.parent / pkg).is_dir()

@@ -20,13 +20,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
+from frisch.service import snapshot
+from frisch.service.config import DaemonConfig
+from frisch.service.daemon import Daemon
+from frisch.service.main import main as frischd_main
 
-import estimators
-import wire
-from service import snapshot
-from service.config import DaemonConfig
-from service.daemon import Daemon
-from service.main import main as frischd_main
+from frisch import estimators, wire
 from tests.e2e_support import DaemonProcess, connect_client, endpoint, free_port
 
 KIND = "noisy-ar"
