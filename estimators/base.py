@@ -161,6 +161,14 @@ class Estimator:
             "data": self._get_state(),
         }
 
+    def state_nbytes(self) -> int:
+        """Approximate memory of :meth:`state`'s data: array bytes, string lengths, 8 per scalar.
+
+        What the service counts against its state limits; cheaper than :meth:`state`
+        (no copy of the config, the arrays are not converted).
+        """
+        return _nbytes(self._get_state())
+
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> Estimator:
         """The estimator that ``state()`` described (raises :class:`StateVersionError`
@@ -262,6 +270,18 @@ def check_choice(param: str, value: Any, choices: tuple[str, ...]) -> str:
     if value not in choices:
         raise ConfigError(param, f"must be one of {', '.join(choices)}, got {value!r}")
     return str(value)
+
+
+def _nbytes(obj: Any) -> int:
+    if isinstance(obj, np.ndarray):
+        return int(obj.nbytes)
+    if isinstance(obj, dict):
+        return sum(_nbytes(v) for v in obj.values()) + 8 * len(obj)
+    if isinstance(obj, (list, tuple)):
+        return sum(_nbytes(v) for v in obj) + 8
+    if isinstance(obj, (str, bytes)):
+        return len(obj)
+    return 8
 
 
 def to_plain(obj: Any) -> Any:

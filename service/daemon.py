@@ -27,7 +27,7 @@ from .config import DaemonConfig
 from .errors import DaemonError
 from .estimate_queries import EstimateQueries
 from .ingest import IngestWorker
-from .limits import LimitError, check_config, state_nbytes
+from .limits import LimitError, check_config
 from .metrics import Metrics
 from .publisher import publish_loop
 from .session import Session
@@ -185,7 +185,7 @@ class Daemon(EstimateQueries):
         for module in type(est).preload:     # here, not in the ingest worker's first update
             importlib.import_module(module)
         # the kind's arrays only (state() would also copy the config: 10x slower)
-        size = state_nbytes(est._get_state()) if state_bytes is None else state_bytes
+        size = est.state_nbytes() if state_bytes is None else state_bytes
         if size > lim.max_state_bytes:
             raise DaemonError("limit_exceeded", f"estimator state of {size} bytes exceeds "
                                                 f"max_state_bytes={lim.max_state_bytes}")

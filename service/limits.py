@@ -9,8 +9,6 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Any
 
-import numpy as np
-
 from .config import Limits
 
 ORDER_KEYS = ("na", "nb", "n_zeta", "l", "n_inputs", "order", "q")
@@ -61,16 +59,3 @@ def _numbers(obj: Any, path: str = "config", depth: int = 0) -> Iterator[tuple[s
     elif isinstance(obj, list):
         for i, v in enumerate(obj):
             yield from _numbers(v, f"{path}[{i}]", depth + 1)
-
-
-def state_nbytes(obj: Any) -> int:
-    """Approximate memory of an estimator state: array bytes plus 8 per scalar."""
-    if isinstance(obj, np.ndarray):
-        return int(obj.nbytes)
-    if isinstance(obj, dict):
-        return sum(state_nbytes(v) for v in obj.values()) + 8 * len(obj)
-    if isinstance(obj, (list, tuple)):
-        return sum(state_nbytes(v) for v in obj) + 8
-    if isinstance(obj, (str, bytes)):
-        return len(obj)
-    return 8

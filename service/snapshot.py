@@ -185,8 +185,6 @@ class Snapshotter:
             self.restored = {"sessions": 0, "carried": 0, "seconds": 0.0, "file": False}
             logs.log("snapshot_none", path=self.path)
             return self.restored
-        from .limits import state_nbytes
-
         doc = read_snapshot(self.path)
         d = self.daemon
         restored = 0
@@ -205,7 +203,7 @@ class Snapshotter:
                 try:
                     state = record_state(rec)
                     est = estimators.from_state(state)
-                    sess = d.insert_session(name, est, state_bytes=state_nbytes(state["data"]))
+                    sess = d.insert_session(name, est)
                     apply_record(sess, rec)
                     restored += 1
                 except Exception as exc:

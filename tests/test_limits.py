@@ -125,9 +125,7 @@ def test_registry_limits_are_errors_and_leave_nothing_behind() -> None:
 
 
 def test_state_size_limits() -> None:
-    from frisch.service.limits import state_nbytes
-
-    size = state_nbytes(estimators.create(KIND, n=2).state()["data"])   # the kind's arrays
+    size = estimators.create(KIND, n=2).state_nbytes()   # the kind's arrays
     assert size > 100
     d = make_daemon(max_state_bytes=size - 1)
     with pytest.raises(DaemonError, match="max_state_bytes") as info:
