@@ -16,9 +16,9 @@ import time
 from typing import Any
 
 import numpy as np
-from frisch.wire.summary import fmt_number, summary
 
 from frisch import wire
+from frisch.wire.summary import fmt_number, summary
 
 from . import simulate
 from .client import DEFAULT_ENDPOINT, Client, FrischError

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+
 from frisch.wire.summary import main_value
 
 from .plot_common import (

@@ -25,9 +25,9 @@ import argparse
 import time
 
 import numpy as np
-from frisch.estimators.static import bbrf_paper_rows, paper_alpha, paper_noise_variances  # noqa: E402
 
 from frisch import estimators  # noqa: E402
+from frisch.estimators.static import bbrf_paper_rows, paper_alpha, paper_noise_variances  # noqa: E402
 
 CHUNK_WINDOWS = 20_000
 EARLY = 100          # windows fed one at a time, so the crossing window is exact

@@ -53,9 +53,9 @@ PRIMARY = {
 
 
 def patch(names: set[str]) -> None:
-    import frisch.service.daemon as dm
     import zenoh
 
+    import frisch.service.daemon as dm
     from frisch import wire
 
     if "si" in names:

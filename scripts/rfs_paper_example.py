@@ -17,10 +17,10 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from frisch.estimators.dyn_frisch import yw_path
-from frisch.estimators.dynamic import arx_rows
 
 from frisch import estimators
+from frisch.estimators.dyn_frisch import yw_path
+from frisch.estimators.dynamic import arx_rows
 
 CHECKPOINTS = (50, 100, 200, 500, 1000, 2000, 5000, 10000, 20000)
 

@@ -11,9 +11,9 @@ import time
 
 import numpy as np
 import zenoh
-from frisch.wire.summary import summary
 
 from frisch import estimators, wire
+from frisch.wire.summary import summary
 
 from .daemon import Daemon
 

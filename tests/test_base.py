@@ -6,10 +6,10 @@ import dataclasses
 
 import numpy as np
 import pytest
-from frisch.estimators.base import Config, Estimator, _all_finite, check_rows
-from frisch.estimators.errors import ConfigError, RowsError
 
 from frisch import estimators
+from frisch.estimators.base import Config, Estimator, _all_finite, check_rows
+from frisch.estimators.errors import ConfigError, RowsError
 
 
 @dataclasses.dataclass

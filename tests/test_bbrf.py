@@ -12,10 +12,10 @@ import math
 
 import numpy as np
 import pytest
-from frisch.estimators.frisch_set import box_volume, frisch_set, window_boxes
-from frisch.estimators.static import bbrf_paper_rows, paper_noise_variances
 
 from frisch import estimators, wire
+from frisch.estimators.frisch_set import box_volume, frisch_set, window_boxes
+from frisch.estimators.static import bbrf_paper_rows, paper_noise_variances
 
 ALPHA = np.array([1.5, 1.2])
 PAPER = {"n": 3, "m": 20, "noise_cov": paper_noise_variances(3, 0.3)}

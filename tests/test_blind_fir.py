@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from frisch.estimators import blind_fir as bf
 
 from frisch import estimators
+from frisch.estimators import blind_fir as bf
 
 H1 = np.array([1.0, 0.8, 0.3])          # zeros -0.4 +- 0.37i
 H2 = np.array([0.5, -1.0, 0.6])         # zeros  1.0 +- 0.45i: no common zero with H1

@@ -11,11 +11,11 @@ import math
 
 import numpy as np
 import pytest
-from frisch.estimators import col_core as cc
-from frisch.estimators.coloured import coloured_rows, true_rho
 from scipy import signal
 
 from frisch import estimators
+from frisch.estimators import col_core as cc
+from frisch.estimators.coloured import coloured_rows, true_rho
 
 N = 10_000
 RUNS = 400         # offline Monte Carlo (cheap: one solve per stream, ~10 ms)

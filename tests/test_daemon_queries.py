@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+
+from frisch import estimators, wire
 from frisch.service import daemon as daemon_mod
 from frisch.service.config import DaemonConfig
 from frisch.service.daemon import Daemon
-
-from frisch import estimators, wire
 
 
 def _daemon() -> Daemon:

@@ -10,11 +10,11 @@ import math
 
 import numpy as np
 import pytest
+
+from frisch import estimators
 from frisch.estimators.dyn_frisch import FrischProblem, extract_blocks
 from frisch.estimators.dyn_moments import Layout, WindowMoments
 from frisch.estimators.dynamic import PAPER_A, PAPER_B, arx_rows
-
-from frisch import estimators
 
 TRUE = np.r_[PAPER_A, PAPER_B]          # eq. 51: theta
 TRUE_SY, TRUE_SU = 4.0, 1.0             # eq. 51: sigma_y, sigma_u

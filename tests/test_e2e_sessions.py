@@ -15,9 +15,9 @@ import time
 import msgpack
 import numpy as np
 import pytest
-from frisch.clients.client import FrischError
 
 from frisch import estimators, wire
+from frisch.clients.client import FrischError
 from tests.compare import assert_close
 from tests.e2e_support import DaemonProcess, connect_client
 

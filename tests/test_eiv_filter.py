@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from frisch.estimators import eiv_filter as ef
 
 from frisch import estimators
+from frisch.estimators import eiv_filter as ef
 
 EX = ef.EXAMPLE1
 ALPHA, BETA = EX["alpha"], EX["beta"]

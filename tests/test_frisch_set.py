@@ -15,6 +15,7 @@ import math
 
 import numpy as np
 import pytest
+
 from frisch.estimators.frisch_reference import reference_vertices, simplex_volume_eq8
 from frisch.estimators.frisch_set import (
     box_volume,

@@ -18,13 +18,13 @@ from typing import Any
 import msgpack
 import numpy as np
 import zenoh
-from frisch.clients.client import Client, FrischError
-from frisch.service.config import DaemonConfig, Limits
-from frisch.service.daemon import Daemon, DaemonError
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from frisch import estimators, wire
+from frisch.clients.client import Client, FrischError
+from frisch.service.config import DaemonConfig, Limits
+from frisch.service.daemon import Daemon, DaemonError
 from tests.e2e_support import running_daemon
 
 KIND = "noisy-ar"

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from frisch.service.config import DaemonConfig
-from frisch.service.daemon import Daemon
 
 from frisch import estimators, wire
+from frisch.service.config import DaemonConfig
+from frisch.service.daemon import Daemon
 from tests.compare import assert_close
 from tests.e2e_support import running_daemon
 

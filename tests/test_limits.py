@@ -16,12 +16,12 @@ import msgpack
 import numpy as np
 import pytest
 import zenoh
+
+from frisch import estimators, wire
 from frisch.clients.client import FrischError
 from frisch.service.config import DaemonConfig, Limits
 from frisch.service.daemon import Daemon, DaemonError
 from frisch.service.main import build_parser, config_from_args
-
-from frisch import estimators, wire
 from tests.e2e_support import connect_client, endpoint, free_port
 
 KIND = "noisy-ar"

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from frisch import wire
 from frisch.clients.loadgen import assign, resolve_config, session_names
 from frisch.clients.loadgen_publisher import PayloadRing, make_data, ring_rows
 from frisch.clients.loadgen_stats import Decimator, latency_summary, match_update_latency
-
-from frisch import wire
 
 FRISCH = str(Path(sys.executable).parent / "frisch")
 LATENCY_KEYS = ("p50", "p90", "p99", "p999", "max")

@@ -11,12 +11,12 @@ import urllib.request
 
 import numpy as np
 import pytest
+
+from frisch import estimators, wire
 from frisch.service import logs
 from frisch.service.config import DaemonConfig
 from frisch.service.daemon import Daemon
 from frisch.service.metrics import Metrics
-
-from frisch import estimators, wire
 from tests.e2e_support import connect_client, endpoint, free_port
 
 KIND = "noisy-ar"

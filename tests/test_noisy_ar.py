@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from frisch.estimators import noisy_ar
 from scipy.linalg import toeplitz
 from scipy.signal import lfilter
 
 from frisch import estimators
+from frisch.estimators import noisy_ar
 
 AR2 = np.array([1.5, -0.8])                       # poles 0.894 exp(+-i 0.57)
 AR4 = noisy_ar.default_alpha(4)                   # poles 0.85 exp(+-i pi/5), 0.85 exp(+-i 3pi/5)

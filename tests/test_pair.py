@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from frisch.estimators import pair
 
 from frisch import estimators
+from frisch.estimators import pair
 
 N = 100
 

@@ -19,10 +19,10 @@ from typing import Any
 import matplotlib  # noqa: F401  (the plot extra: make test installs it, pip install '.[plot]')
 import numpy as np
 import pytest
-from frisch.clients import plot
-from frisch.clients.plot_common import PlotError, PlotUnavailable, parse_size, series_of, truth_for
 
 from frisch import estimators
+from frisch.clients import plot
+from frisch.clients.plot_common import PlotError, PlotUnavailable, parse_size, series_of, truth_for
 
 KINDS = sorted(estimators.kinds())
 SIZE = (480, 360)

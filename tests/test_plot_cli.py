@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from frisch.clients import cli
-from frisch.clients.client import Client
 
 from frisch import estimators
+from frisch.clients import cli
+from frisch.clients.client import Client
 from tests.test_plot import assert_drawn
 
 pytestmark = pytest.mark.e2e

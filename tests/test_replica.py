@@ -16,10 +16,10 @@ import time
 
 import numpy as np
 import zenoh
-from frisch.clients.client import Client
-from frisch.service import snapshot
 
 from frisch import estimators, wire
+from frisch.clients.client import Client
+from frisch.service import snapshot
 from tests.e2e_support import DaemonProcess, connect_client, endpoint, free_port
 
 KIND = "noisy-ar"

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 import scipy.linalg
-from frisch.estimators.dyn_frisch import Blocks, FrischProblem, yw_gradient, yw_path
-from frisch.estimators.dynamic import arx_rows
 
 from frisch import estimators
+from frisch.estimators.dyn_frisch import Blocks, FrischProblem, yw_gradient, yw_path
+from frisch.estimators.dynamic import arx_rows
 
 
 @pytest.fixture(scope="module")

@@ -29,9 +29,9 @@ from typing import Any
 import numpy as np
 import pytest
 import zenoh
-from frisch.clients.client import Client, FrischError
 
 from frisch import estimators, wire
+from frisch.clients.client import Client, FrischError
 from tests.e2e_support import ROOT, free_port
 
 SECURITY = ROOT / "docker" / "security"

@@ -15,10 +15,10 @@ import urllib.request
 import numpy as np
 import pytest
 import zenoh
-from frisch.clients.client import FrischError
-from frisch.service import snapshot
 
 from frisch import estimators, wire
+from frisch.clients.client import FrischError
+from frisch.service import snapshot
 from tests.e2e_support import DaemonProcess, connect_client, endpoint, free_port
 from tests.test_shard_docker import compose
 

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
+
 from frisch.clients.cli import build_parser as frisch_parser
 from frisch.service.main import build_parser as frischd_parser
 from frisch.service.main import config_from_args

@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zenoh
+
+from frisch import estimators, wire
 from frisch.service import snapshot
 from frisch.service.config import DaemonConfig
 from frisch.service.daemon import Daemon
 from frisch.service.main import main as frischd_main
-
-from frisch import estimators, wire
 from tests.e2e_support import DaemonProcess, connect_client, endpoint, free_port
 
 KIND = "noisy-ar"

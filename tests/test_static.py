@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
-from frisch.estimators.frisch_set import frisch_set
-from frisch.estimators.static import bbrf_paper_rows, paper_alpha, paper_noise_variances
 
 from frisch import estimators
+from frisch.estimators.frisch_set import frisch_set
+from frisch.estimators.static import bbrf_paper_rows, paper_alpha, paper_noise_variances
 
 ALPHA = np.array([1.5, 1.2])
 

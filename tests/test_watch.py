@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from frisch.clients.sparkline import BLOCKS, sparkline
-from frisch.clients.watch_view import WatchState, pick, render_frame, run_watch
 
 from frisch import estimators
+from frisch.clients.sparkline import BLOCKS, sparkline
+from frisch.clients.watch_view import WatchState, pick, render_frame, run_watch
 
 T0 = 1_700_000_000.0
 

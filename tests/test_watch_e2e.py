@@ -8,10 +8,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from frisch.clients import cli
-from frisch.clients.watch_view import WatchState, render_frame
 
 from frisch import estimators
+from frisch.clients import cli
+from frisch.clients.watch_view import WatchState, render_frame
 
 pytestmark = pytest.mark.e2e
 

@@ -11,9 +11,9 @@ with the per-sample offline solve as its baseline, so the table shows what
 from __future__ import annotations
 
 import numpy as np
-from frisch.estimators.coloured import coloured_rows
 
 from frisch import estimators
+from frisch.estimators.coloured import coloured_rows
 
 from . import Case
 

@@ -20,9 +20,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from frisch.estimators.dynamic import arx_rows, default_system
 
 from frisch import estimators
+from frisch.estimators.dynamic import arx_rows, default_system
 
 from . import Case
 from .toolbox import from_scratch_case

@@ -16,10 +16,10 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from frisch.estimators.frisch_reference import reference_vertices
-from frisch.estimators.static import bbrf_paper_rows, paper_noise_variances
 
 from frisch import estimators
+from frisch.estimators.frisch_reference import reference_vertices
+from frisch.estimators.static import bbrf_paper_rows, paper_noise_variances
 
 from . import Case
 

@@ -26,9 +26,9 @@ import copy
 from typing import Any
 
 import numpy as np
-from frisch.estimators import eiv_filter
 
 from frisch import estimators
+from frisch.estimators import eiv_filter
 
 from . import Case
 
