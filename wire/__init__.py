@@ -4,6 +4,14 @@ Both ``service`` and ``clients`` import this package; neither imports the other.
 Documented in the README ("Key space", "Wire format").
 """
 
+from ._formats import (
+    JSON_ENCODING,
+    MSGPACK_ENCODING,
+    encode_json,
+    reply_format,
+    selector_arguments,
+)
+from ._text import decode_csv_samples, decode_f64_samples, decode_json_samples, sniff
 from .codec import (
     VERSION,
     WireError,
@@ -25,6 +33,8 @@ from .keys import (
 
 __all__ = [
     "CHANNELS",
+    "JSON_ENCODING",
+    "MSGPACK_ENCODING",
     "DEFAULT_PREFIX",
     "VERSION",
     "WireError",
@@ -33,9 +43,16 @@ __all__ = [
     "daemon_key",
     "decode",
     "decode_error",
+    "decode_csv_samples",
+    "decode_f64_samples",
+    "decode_json_samples",
     "decode_samples",
     "encode",
     "encode_error",
+    "encode_json",
     "encode_samples",
+    "reply_format",
+    "selector_arguments",
+    "sniff",
     "split_channel_key",
 ]

@@ -166,3 +166,12 @@ def decode_samples(payload: bytes, *, max_rows: int = MAX_ROWS_DEFAULT,
     else:
         raise WireError("bad_payload", "samples message needs 'data'+'shape' or 'rows'")
     return arr, pub, seq
+
+
+def check_pub_seq(pub: Any, seq: Any) -> tuple[str | None, int | None]:
+    """The optional ``pub`` (a string) and ``seq`` (a non-negative integer) of a samples message."""
+    if pub is not None and type(pub) is not str:
+        raise WireError("bad_payload", "pub must be a string")
+    if seq is not None and (type(seq) is not int or seq < 0):
+        raise WireError("bad_payload", "seq must be a non-negative integer")
+    return pub, seq
