@@ -71,7 +71,8 @@ def test_local_links_resolve(path: Path) -> None:
         target, _, anchor = link.partition("#")
         dest = (path.parent / target).resolve() if target else path
         if not dest.exists():
-            broken.append(f"{link} (no file {dest.relative_to(ROOT) if dest.is_relative_to(ROOT) else dest})")
+            shown = dest.relative_to(ROOT) if dest.is_relative_to(ROOT) else dest
+            broken.append(f"{link} (no file {shown})")
             continue
         if anchor and dest.suffix == ".md" and anchor not in _anchors(dest):
             broken.append(f"{link} (no heading #{anchor} in {dest.name})")
