@@ -1,6 +1,6 @@
 """Python client for frischd.
 
->>> from clients.client import Client
+>>> from frisch.clients import Client
 >>> with Client("tcp/127.0.0.1:7447") as c:            # doctest: +SKIP
 ...     c.create("plant/line-1", "bbrf", n=3, m=20)
 ...     c.feed("plant/line-1", rows)                   # returns when the daemon has every row
@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-import json
 import queue
 import threading
 import time
@@ -22,7 +21,10 @@ import zenoh
 
 from frisch import wire
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+from . import _zenoh
+from ._zenoh import DEFAULT_ENDPOINT
+
+__all__ = ["DEFAULT_ENDPOINT", "Client", "FrischError"]
 
 
 class FrischError(Exception):
@@ -32,21 +34,6 @@ class FrischError(Exception):
         super().__init__(f"{code}: {message}")
         self.code = code
         self.message = message
-
-
-def client_config(connect: str | list[str] | None = None, mode: str = "client",
-                  extra: dict[str, Any] | None = None,
-                  config_file: str | None = None) -> zenoh.Config:
-    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
-    endpoints = [connect] if isinstance(connect, str) else list(connect or [DEFAULT_ENDPOINT])
-    conf.insert_json5("mode", json.dumps(mode))
-    conf.insert_json5("connect/endpoints", json.dumps(endpoints))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    if mode != "client":
-        conf.insert_json5("listen/endpoints", "[]")
-    for key, value in (extra or {}).items():
-        conf.insert_json5(key, json.dumps(value))
-    return conf
 
 
 class Client:
@@ -61,7 +48,8 @@ class Client:
         self.timeout = timeout
         self._own = session is None
         self.z = session if session is not None else zenoh.open(
-            client_config(connect, mode, zenoh_config, zenoh_config_file))
+            _zenoh.zenoh_config(connect, mode=mode, extra=zenoh_config,
+                                config_file=zenoh_config_file))
         self.pub_id = f"c-{uuid.uuid4().hex[:12]}"
         self._seq: dict[str, int] = {}
         self._publishers: dict[str, zenoh.Publisher] = {}
@@ -188,6 +176,10 @@ class Client:
         if wait:
             self.wait_for(name, seq, timeout=timeout)
         return arr.shape[0]
+
+    def sent_rows(self, name: str) -> int:
+        """Rows this client has published to ``name`` (the ``seq`` :meth:`wait_for` awaits)."""
+        return self._seq.get(name, 0)
 
     def wait_for(self, name: str, seq: int, *, timeout: float | None = None) -> dict[str, Any]:
         """Block until the daemon's position for this client's stream reaches ``seq``."""

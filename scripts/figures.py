@@ -42,9 +42,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 
 from frisch import estimators  # noqa: E402
-from frisch.clients import cli  # noqa: E402
-from frisch.clients.client import Client  # noqa: E402
-from frisch.clients.watch_view import WatchState, render_frame  # noqa: E402
+from frisch.clients import Client, cli  # noqa: E402
+from frisch.clients.view import WatchState, render_frame  # noqa: E402
 
 PAPER_ALPHA = "[1.5,1.2]"                                    # BBRF Sec. IV
 RFS_TRUTH = "[-1.5,0.7,1,0.5,4,1]"                           # RFS eq. 51

@@ -31,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 from frisch import wire  # noqa: E402
-from frisch.clients.loadgen_daemon import SpawnedDaemon  # noqa: E402
+from frisch.clients.loadgen import SpawnedDaemon  # noqa: E402
 
 LINE = re.compile(r"^(?P<stack>.*) (?P<count>\d+)$")
 THREAD = re.compile(r"^thread \((?P<tid>[^)]*)\)(?::\s*(?P<name>.*))?$")

@@ -118,7 +118,7 @@ def run_daemon(argv: list[str]) -> int:
 
 
 def ab(scenario: str, variants: list[str], repeat: int, duration: float) -> int:
-    from frisch.clients.loadgen_daemon import free_port
+    from frisch.clients.loadgen import free_port
 
     frisch = str(Path(sys.executable).parent / "frisch")
     results: dict[str, list[float]] = {v: [] for v in variants}

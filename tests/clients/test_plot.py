@@ -22,7 +22,7 @@ import pytest
 
 from frisch import estimators
 from frisch.clients import plot
-from frisch.clients.plot_common import PlotError, PlotUnavailable, parse_size, series_of, truth_for
+from frisch.clients.plot import PlotError, PlotUnavailable, parse_size, series_of, truth_for
 
 KINDS = sorted(estimators.kinds())
 SIZE = (480, 360)
@@ -257,7 +257,7 @@ def test_cli_and_daemon_do_not_import_matplotlib() -> None:
 
 # ------------------------------------------------------------------ figure helpers
 def plot_figure(bodies: list[dict[str, Any]], **kw: Any) -> Any:
-    from frisch.clients.plot_common import new_figure
+    from frisch.clients.plot import new_figure
 
     fig = new_figure(SIZE, 100.0)
     plot.draw(fig, bodies, **kw)

@@ -8,7 +8,7 @@ A *session body* is what ``Client.get(keyexpr, history=N)`` returns per name:
 ``{"name", "kind", "estimate", ["history": [{"time", "estimate"}, ...]],
 ["config"]}``. :class:`Series` turns one into arrays against an x axis.
 Client-side, a body may also carry ``"role": "total"``: draw this session as
-the total simplex (see :mod:`clients.plot_static`).
+the total simplex (see :func:`frisch.clients.plot.draw_simplex`).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ INSTALL_HINT = ("plotting needs matplotlib, an optional extra: pip install 'fris
 # (RFS paper eq. 51: theta = [a1 a2 b1 b2 sigma_y sigma_u]).
 NOISE_KEYS = ("sigma_y", "sigma_u", "sigma_e", "sigma_w", "sigma_x", "lambda", "noise",
               "sigma_1", "sigma_2", "var_u", "var_y")
-# Keys drawn next to a main key (wire.summary.MAIN_KEYS) of the same family.
+# Keys drawn next to a main key (frisch.clients.view.MAIN_KEYS) of the same family.
 COMPANION_KEYS = {"h1": ("h2",), "u_hat": ("y_hat",)}
 BODY_KEYS = ("name", "kind", "estimate", "history", "config")
 

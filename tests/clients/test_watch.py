@@ -5,7 +5,7 @@ The recording is a list of publication bodies as the daemon puts them on
 "estimate"}``, the estimate carrying its ``stream`` counters), built from
 in-process estimators plus hand-made edge cases (an empty solution box, an
 unidentifiable session, stream errors, a session not ready yet).
-tests/test_watch_e2e.py records real publications from a daemon.
+tests/clients/test_watch_e2e.py records real publications from a daemon.
 """
 
 from __future__ import annotations
@@ -19,8 +19,7 @@ import numpy as np
 import pytest
 
 from frisch import estimators
-from frisch.clients.sparkline import BLOCKS, sparkline
-from frisch.clients.watch_view import WatchState, pick, render_frame, run_watch
+from frisch.clients.view import BLOCKS, WatchState, pick, render_frame, run_watch, sparkline
 
 T0 = 1_700_000_000.0
 

@@ -11,9 +11,10 @@ import time
 from collections import deque
 from typing import Any
 
-from frisch import wire
+import zenoh
 
-from .client import Client
+from frisch import wire
+from frisch.clients import Client
 
 
 class LoadgenError(RuntimeError):
@@ -23,8 +24,6 @@ class LoadgenError(RuntimeError):
 def pipelined(client: Client, items: list[tuple[str, bytes | None]], *, window: int,
               timeout: float) -> tuple[list[dict[str, Any]], list[str], float]:
     """Send queries with up to ``window`` outstanding; -> (ok replies, errors, seconds)."""
-    import zenoh
-
     z = client.z
     pending: deque = deque()
     ok: list[dict[str, Any]] = []

@@ -6,7 +6,7 @@
   session with a single estimate among others with a history (an offline
   solution fed all its data at once) is drawn as a horizontal line.
   This is also the generic picture of any kind: its main estimate key (see
-  :data:`wire.summary.MAIN_KEYS`) and scalar noise keys over its history.
+  :data:`frisch.clients.view.MAIN_KEYS`) and scalar noise keys over its history.
 * :func:`draw_current` — a bar chart of the current estimate when there is no
   history to draw a time evolution from.
 """
@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from frisch.wire.summary import main_value
+from frisch.clients.view import main_value
 
-from .plot_common import (
+from ._common import (
     COMPANION_KEYS,
     NOISE_KEYS,
     NothingToDraw,

@@ -11,7 +11,7 @@ import pytest
 
 from frisch import estimators
 from frisch.clients import cli
-from frisch.clients.watch_view import WatchState, render_frame
+from frisch.clients.view import WatchState, render_frame
 
 pytestmark = pytest.mark.e2e
 

@@ -7,7 +7,7 @@ wildcard over every session of the run; a query's latency runs from the
 ``get`` call to the end of its reply stream (every reply received). A query
 that got fewer OK replies than expected counts as ``incomplete``.
 
-Pipe protocol as in :mod:`clients.loadgen_publisher`.
+Pipe protocol as in the publisher processes (:mod:`._publisher`).
 """
 
 from __future__ import annotations
@@ -16,8 +16,10 @@ import time
 import traceback
 from typing import Any
 
-from .loadgen_publisher import _open
-from .loadgen_stats import Decimator
+import zenoh
+
+from ._stats import Decimator
+from ._workers import open_session
 
 WARMUP_QUERIES = 5
 
@@ -35,9 +37,7 @@ def _one(querier: Any, parameters: str = "") -> tuple[int, int]:
 def query_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: int = 0) -> None:
     session = None
     try:
-        import zenoh
-
-        session = _open(spec["endpoint"], spec.get("mode", "client"), spec.get("zenoh_config"))
+        session = open_session(spec)
         querier = session.declare_querier(spec["key"], consolidation=zenoh.ConsolidationMode.NONE,
                                           timeout=float(spec["timeout"]))
         wait_until = time.monotonic() + 10.0

@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 
 from frisch import estimators
-from frisch.clients import cli
-from frisch.clients.client import Client
-from tests.test_plot import assert_drawn
+from frisch.clients import Client, cli
+from tests.clients.test_plot import assert_drawn
 
 pytestmark = pytest.mark.e2e
 

@@ -7,7 +7,7 @@
 * :func:`draw_volumes` — Fig. 4: the measure of the solution box, of each
   window simplex and of the total simplex (log scale).
 
-Every function takes plain session bodies (see :mod:`clients.plot_common`)
+Every function takes plain session bodies (see :class:`frisch.clients.plot.Series`)
 and draws on a matplotlib figure; none imports matplotlib itself.
 """
 
@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .plot_common import (
+from ._common import (
     NothingToDraw,
     PlotError,
     Series,

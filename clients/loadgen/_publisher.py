@@ -1,6 +1,6 @@
 """One publisher process of ``frisch loadgen``.
 
-Started by :mod:`clients.loadgen` with multiprocessing (spawn). It opens its
+Started by :class:`frisch.clients.loadgen.LoadGen` with multiprocessing (spawn). It opens its
 own zenoh session, declares one ``CongestionControl.BLOCK`` publisher per
 session it feeds, and publishes sequence-numbered batches of the kind's own
 synthetic data (``estimators.get(kind).simulate``: the BBRF model for static
@@ -17,7 +17,6 @@ Protocol on the pipe (every wait bounded)::
 
 from __future__ import annotations
 
-import json
 import struct
 import time
 import traceback
@@ -25,10 +24,12 @@ from typing import Any
 
 import msgpack
 import numpy as np
+import zenoh
 
 from frisch import wire
 
-from .loadgen_stats import Decimator
+from ._stats import Decimator
+from ._workers import open_session
 
 _SEQ = struct.Struct(">Q")
 BURST = 256                 # messages between two clock reads when unpaced
@@ -77,19 +78,6 @@ def make_data(kind: str, config: dict[str, Any], n_rows: int, seed: int) -> np.n
     if data.ndim == 1:
         data = data.reshape(-1, 1)
     return data
-
-
-def _open(endpoint: str, mode: str, config_file: str | None = None):
-    """A zenoh session to ``endpoint`` (``config_file``: a zenoh config to start from)."""
-    import zenoh
-
-    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
-    conf.insert_json5("mode", json.dumps(mode))
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    if mode != "client":
-        conf.insert_json5("listen/endpoints", "[]")
-    return zenoh.open(conf)
 
 
 def run_loop(pubs: list[Any], ring: PayloadRing, seqs: list[int], *, rate: float, t0: float,
@@ -150,15 +138,13 @@ def publisher_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: 
     """Entry point of a publisher process (see the module docstring)."""
     session = None
     try:
-        import zenoh
-
         names: list[str] = spec["names"]
         rows = int(spec["rows"])
         data = spec.get("data")
         if data is None:
             data = make_data(spec["kind"], spec["config"], ring_rows(rows), int(spec["seed"]))
         ring = PayloadRing(data, rows, spec["pub_id"])
-        session = _open(spec["endpoint"], spec.get("mode", "client"), spec.get("zenoh_config"))
+        session = open_session(spec)
         pubs = [session.declare_publisher(wire.channel_key(spec["prefix"], name, "samples"),
                                           congestion_control=zenoh.CongestionControl.BLOCK)
                 for name in names]

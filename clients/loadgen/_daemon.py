@@ -19,9 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from frisch import wire
+from frisch.clients import Client, FrischError
 
-from .client import Client, FrischError
-from .loadgen_stats import ProcProbe
+from ._stats import ProcProbe
 
 
 def free_port() -> int:

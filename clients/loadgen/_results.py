@@ -2,7 +2,7 @@
 
 Pure functions, one per phase of the run, each returning the fields that
 phase adds to the result (in the order the JSON output lists them);
-:class:`clients.loadgen.LoadGen` collects the inputs and merges the fields.
+:class:`frisch.clients.loadgen.LoadGen` collects the inputs and merges the fields.
 """
 
 from __future__ import annotations

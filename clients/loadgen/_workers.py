@@ -12,9 +12,20 @@ from collections.abc import Callable
 from multiprocessing.connection import wait as mp_wait
 from typing import Any
 
+import zenoh
+
+from frisch.clients import zenoh_config
+
 
 class WorkerError(RuntimeError):
     pass
+
+
+def open_session(spec: dict[str, Any]) -> Any:
+    """The zenoh session of a worker process: ``spec["endpoint"]`` in ``spec["mode"]``
+    (client), from ``spec["zenoh_config"]`` (a zenoh config file) when given."""
+    return zenoh.open(zenoh_config(spec["endpoint"], mode=spec.get("mode", "client"),
+                                   config_file=spec.get("zenoh_config")))
 
 
 class Worker:

@@ -3,7 +3,7 @@
 ``Watchers`` opens ``--watchers`` zenoh sessions in the load generator's
 own process, each subscribed to the run's ``@estimate`` publications; the
 first records every publication's time and publisher positions, from which
-:func:`clients.loadgen_stats.match_update_latency` derives the update latency.
+:func:`frisch.clients.loadgen.match_update_latency` derives the update latency.
 """
 
 from __future__ import annotations
@@ -12,8 +12,10 @@ import time
 from typing import Any
 
 import numpy as np
+import zenoh
 
 from frisch import wire
+from frisch.clients import zenoh_config
 
 MAX_ARRIVALS = 2_000_000       # estimate publications kept for the update latency
 
@@ -27,8 +29,6 @@ class Watchers:
 
     def __init__(self, n: int, endpoint: str, key: str, pub_ids: set[str],
                  config_file: str | None = None) -> None:
-        from .loadgen_publisher import _open
-
         self.sessions: list[Any] = []
         self.subs: list[Any] = []
         self.counts = [0] * n
@@ -37,7 +37,7 @@ class Watchers:
         self.decode_errors = 0
         mono = time.monotonic
         for i in range(n):
-            z = _open(endpoint, "client", config_file)
+            z = zenoh.open(zenoh_config(endpoint, config_file=config_file))
             self.sessions.append(z)
             if i == 0:
                 self.subs.append(z.declare_subscriber(key, self._record(mono)))

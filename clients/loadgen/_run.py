@@ -22,32 +22,22 @@ Phases (each bounded in count and time, loopback only):
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import sys
 import time
 import uuid
 from typing import Any
 
 from frisch import wire
+from frisch.clients import Client, FrischError
 
-from .client import Client, FrischError
-from .loadgen_args import (
-    MAX_DURATION,
-    MAX_PUBLISHERS,
-    MAX_SESSIONS,
-    MAX_WATCHERS,
-    add_arguments,
-    validate,
-)
-from .loadgen_daemon import SpawnedDaemon, connect, find_pid, free_port
-from .loadgen_publisher import make_data, publisher_main, ring_rows
-from .loadgen_query import query_main
-from .loadgen_report import LATENCY_KEYS, finite_or_none, render_report
-from .loadgen_results import count_accounted, drain_figures, ingest_figures, publish_figures
-from .loadgen_setup import LoadgenError, assign, pipelined, resolve_config, session_names
-from .loadgen_sink import sink_main
-from .loadgen_stats import (
+from ._args import validate
+from ._baseline import Baseline
+from ._daemon import SpawnedDaemon, connect, find_pid
+from ._publisher import make_data, publisher_main, ring_rows
+from ._query import query_main
+from ._results import count_accounted, drain_figures, ingest_figures, publish_figures
+from ._setup import LoadgenError, assign, pipelined, resolve_config, session_names
+from ._stats import (
     CpuMeter,
     ProcProbe,
     Progress,
@@ -56,21 +46,22 @@ from .loadgen_stats import (
     load_average,
     match_update_latency,
 )
-from .loadgen_watch import MAX_ARRIVALS, Watchers
-from .loadgen_workers import Pool, WorkerError
-
-# public names, the moved ones re-exported from the loadgen_* modules that hold them now
-__all__ = [
-    "LATENCY_KEYS", "MAX_ARRIVALS", "MAX_DURATION", "MAX_PUBLISHERS", "MAX_SESSIONS",
-    "MAX_WATCHERS", "LoadGen", "LoadgenError", "Watchers", "assign", "cmd_loadgen",
-    "pipelined", "register", "render_report", "resolve_config", "session_names",
-]
+from ._watch import Watchers
+from ._workers import Pool
 
 
 # ===================================================================== the run
 class LoadGen:
-    def __init__(self, args: argparse.Namespace) -> None:
+    """One run of the phases above; ``run()`` returns the result fields (``--json`` output).
+
+    ``args`` are the parsed ``frisch loadgen`` flags (:func:`add_arguments`),
+    ``overrides`` the ``--set`` config values over the kind's example config.
+    """
+
+    def __init__(self, args: argparse.Namespace,
+                 overrides: dict[str, Any] | None = None) -> None:
         self.a = args
+        self.overrides = dict(overrides or {})
         self.run_id = uuid.uuid4().hex[:8]
         self.name_prefix = args.name_prefix or f"loadgen/{self.run_id}"
         wire.check_name(self.name_prefix)
@@ -88,28 +79,26 @@ class LoadGen:
     def run(self) -> dict[str, Any]:
         a = self.a
         validate(a)
-        from .cli import parse_set
-
-        self.config = resolve_config(a.kind, parse_set(a.set))
+        self.config = resolve_config(a.kind, self.overrides)
         self.out = self._skeleton()
         created = False
-        self.sink_pool: Pool | None = None
-        self.base_pool: Pool | None = None
+        self.baseline: Baseline | None = None
         try:
             self._start_daemon()
             self._create_sessions()
             created = True
             if not a.create_only:
                 if a.baseline:
-                    self._prepare_baseline()
+                    self.baseline = Baseline(a, self._publisher_specs)
                 self._load_phase()
-                if a.baseline:
-                    self._baseline_phase()
+                if self.baseline is not None:
+                    self.out.update(self.baseline.run(
+                        self.progress, self._tick,
+                        self.out.get("accounted_messages_per_s") or 0.0))
         finally:
             self.progress.finish()
-            for pool in (self.base_pool, self.sink_pool):
-                if pool is not None:
-                    pool.close()
+            if self.baseline is not None:
+                self.baseline.close()
             self._cleanup(created)
         self.out["load_average_after"] = load_average()
         return self.out
@@ -243,8 +232,8 @@ class LoadGen:
                         "expected": 1 if a.query_target == "one" else len(self.names),
                         "rate": a.query_rate, "timeout": a.timeout,
                         "parameters": f"max_age={a.query_max_age:g}" if a.query_max_age else ""})
-                if self.base_pool is not None:
-                    self._start_baseline_publishers()
+                if self.baseline is not None:
+                    self.baseline.start_publishers()
                 pool.ready(timeout=120.0)
                 unmatched = sum(w.info.get("unmatched", 0) for w in pubs if w.info)
                 if unmatched:
@@ -346,68 +335,6 @@ class LoadGen:
                         update_latency_unmatched=unmatched,
                         estimate_publications_received=sum(watchers.counts))
 
-    # ------------------------------------------------------------ baseline
-    def _prepare_baseline(self) -> None:
-        """Start the sink and the baseline publishers now: they idle until their phase.
-
-        Started before the service phase so that their start-up (seconds of
-        imports on a loaded machine) overlaps it instead of adding to it.
-        """
-        a = self.a
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
-        specs = self._publisher_specs(endpoint, "b")
-        wait_go = 2 * a.duration + a.drain_timeout + a.final_wait + 300.0
-        for spec in specs:
-            spec["go_timeout"] = wait_go
-        self.sink_pool = Pool(0)
-        self.sink = self.sink_pool.start("sink", sink_main, {"endpoint": endpoint,
-                                                             "prefix": a.prefix,
-                                                             "lifetime": wait_go + 600.0},
-                                         with_progress=False)
-        self.base_pool = Pool(len(specs))
-        self.base_specs = specs
-
-    def _start_baseline_publishers(self) -> None:
-        self.sink_pool.ready(timeout=60.0)       # publishers in client mode need it listening
-        for k, spec in enumerate(self.base_specs):
-            self.base_pool.start(f"baseline-{k}", publisher_main, spec)
-
-    def _baseline_phase(self) -> None:
-        a = self.a
-        pool = self.base_pool
-        pool.ready(timeout=120.0)
-        unmatched = sum(w.info.get("unmatched", 0) for w in pool.workers if w.info)
-        if unmatched:
-            raise LoadgenError(f"{unmatched} baseline publishers never matched the sink")
-        self.progress.note("baseline: the same publishers against a count-only zenoh "
-                           "subscriber ...")
-        pubs = list(pool.workers)
-        t0 = time.monotonic() + 0.2
-        pool.go(t0, t0 + a.duration)
-        pool.collect(pubs, timeout=a.duration + 60.0,
-                     tick=lambda: self._tick(pool, t0, "raw ", len(pubs)))
-        self.progress.finish()
-        results = [w.result for w in pubs if w.result]
-        sent = sum(r["sent_messages"] for r in results)
-        t_last = max(r["t_last"] for r in results)
-        received, t_seen = 0, time.monotonic()
-        deadline = time.monotonic() + a.drain_timeout
-        while time.monotonic() < deadline:
-            self.sink.send("count")
-            _, received, t_seen = self.sink.expect("count", 10.0)
-            if received >= sent:
-                break
-            time.sleep(0.01)
-        # the same definition as accounted_messages_per_s: start -> everything received
-        base = received / max(t_seen - t0, 1e-9)
-        service = self.out.get("accounted_messages_per_s") or 0.0
-        self.out.update(
-            baseline_messages_per_s=base, baseline_samples_per_s=base * a.rows,
-            baseline_sent_messages=sent, baseline_received_messages=received,
-            baseline_lost_messages=sent - received,
-            baseline_sent_messages_per_s=sent / max(t_last - t0, 1e-9),
-            ratio=service / base if base else None)
-
     # ------------------------------------------------------------ cleanup
     def _cleanup(self, created: bool) -> None:
         a = self.a
@@ -421,26 +348,3 @@ class LoadGen:
                 self.client.close()
             if self.daemon is not None:
                 self.daemon.stop()
-
-def cmd_loadgen(args: argparse.Namespace) -> int:
-    try:
-        result = LoadGen(args).run()
-    except (LoadgenError, WorkerError, RuntimeError, TimeoutError) as exc:
-        print(f"frisch loadgen: {exc}", file=sys.stderr)
-        return 2
-    result = {k: finite_or_none(v) for k, v in result.items()}
-    if args.json:
-        print(json.dumps(result))
-    else:
-        print(render_report(result))
-    return 1 if result.get("lost") else 0
-
-
-def register(subparsers: Any, common: argparse.ArgumentParser) -> None:
-    s = subparsers.add_parser(
-        "loadgen", parents=[common], help="load test a daemon: throughput, loss, latencies",
-        description="Create sessions, publish synthetic data at a rate while querying and "
-                    "watching, then report throughput, loss (exactly 0 when nothing is dropped),"
-                    " query and estimate-update latency, daemon CPU and RSS.")
-    add_arguments(s)
-    s.set_defaults(func=cmd_loadgen)

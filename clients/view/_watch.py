@@ -22,11 +22,9 @@ import threading
 import time
 from typing import Any
 
-from frisch.wire.summary import flags as est_flags
-from frisch.wire.summary import fmt_number, main_value, summary
-
-from .sparkline import sparkline
-from .table import render
+from ._format import flags as est_flags
+from ._format import fmt_number, main_value, render_table, summary
+from ._sparkline import sparkline
 
 TRAIL = 60               # values kept per sparkline
 MAX_CHARTED = 8          # sessions whose per-quantity trails are kept
@@ -231,7 +229,7 @@ def render_frame(state: WatchState, keyexpr: str = "", *, now: float | None = No
             _flags_cell(est),
             _errors_cell(stream),
         ))
-    table = render(("name", "kind", "samples", "rate", "age", "estimate", trend, "flags",
+    table = render_table(("name", "kind", "samples", "rate", "age", "estimate", trend, "flags",
                     "errors"), rows).split("\n")
     chart_lines = _chart(items, chart, chart_trails, ascii) if chart else []
     if height is not None:
@@ -363,7 +361,10 @@ def run_watch(client: Any, args: argparse.Namespace, out: Any = None) -> int:
 
 
 def add_watch_arguments(s: argparse.ArgumentParser) -> None:
-    """Flags beyond --once/--duration/--lines (for a parser that wants them all)."""
+    """The flags :func:`run_watch` reads (after ``keyexpr``), on the ``watch`` subparser."""
+    s.add_argument("--once", action="store_true", help="print one frame and exit")
+    s.add_argument("--duration", type=float, default=0.0, help="stop after SECONDS (0: never)")
+    s.add_argument("--lines", action="store_true", help="one line per update instead of a table")
     s.add_argument("--spark", metavar="KEY", help="value the trend column follows: a key or "
                    "key[i] (default: the main estimate's first component)")
     s.add_argument("--chart", metavar="NAME", help="chart every quantity of this session "
@@ -372,18 +373,3 @@ def add_watch_arguments(s: argparse.ArgumentParser) -> None:
                    help="repaint period (0.5)")
     s.add_argument("--ascii", action="store_true", help="ASCII sparklines (no Unicode blocks)")
 
-
-def extend_watch_parser(subparsers: Any) -> None:
-    """Add :func:`add_watch_arguments` to an existing ``watch`` subparser (idempotent).
-
-    ``clients.cli`` builds ``frisch watch`` with --once/--duration/--lines; the
-    extra-command hook (:func:`clients.plot.register`) calls this so the live
-    view's own flags appear without the CLI module knowing them.
-    """
-    parser = getattr(subparsers, "choices", {}).get("watch")
-    if parser is None:
-        return
-    known = {opt for action in parser._actions for opt in action.option_strings}
-    if "--spark" in known:
-        return
-    add_watch_arguments(parser)

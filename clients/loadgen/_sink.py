@@ -9,24 +9,20 @@ with: same publishers, same pattern, same machine, same run.
 
 from __future__ import annotations
 
-import json
 import time
 import traceback
 from typing import Any
 
+import zenoh
+
 from frisch import wire
+from frisch.clients import zenoh_config
 
 
 def sink_main(conn: Any, spec: dict[str, Any]) -> None:
     session = None
     try:
-        import zenoh
-
-        conf = zenoh.Config()
-        conf.insert_json5("mode", '"peer"')
-        conf.insert_json5("listen/endpoints", json.dumps([spec["endpoint"]]))
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        session = zenoh.open(conf)
+        session = zenoh.open(zenoh_config(mode="peer", listen=[spec["endpoint"]]))
         count = [0]
 
         def on_sample(_sample: Any) -> None:

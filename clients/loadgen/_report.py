@@ -11,7 +11,7 @@ import json
 import math
 from typing import Any
 
-from .table import render
+from frisch.clients.view import render_table
 
 LATENCY_KEYS = ("p50", "p90", "p99", "p999", "max")
 
@@ -67,4 +67,4 @@ def render_report(r: dict[str, Any]) -> str:
     ]
     if r.get("daemon_pid") is None:
         rows.append(("daemon pid", f"unknown: {r.get('daemon_pid_source')}"))
-    return render(("metric", "value"), rows)
+    return render_table(("metric", "value"), rows)

@@ -16,9 +16,17 @@ import numpy as np
 import pytest
 
 from frisch import wire
-from frisch.clients.loadgen import assign, resolve_config, session_names
-from frisch.clients.loadgen_publisher import PayloadRing, make_data, ring_rows
-from frisch.clients.loadgen_stats import Decimator, latency_summary, match_update_latency
+from frisch.clients.loadgen import (
+    Decimator,
+    PayloadRing,
+    assign,
+    latency_summary,
+    make_data,
+    match_update_latency,
+    resolve_config,
+    ring_rows,
+    session_names,
+)
 
 FRISCH = str(Path(sys.executable).parent / "frisch")
 LATENCY_KEYS = ("p50", "p90", "p99", "p999", "max")

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .plot_common import NothingToDraw, Series, as_array, colour, label_of
+from ._common import NothingToDraw, Series, as_array, colour, label_of
 
 MAX_OLD_CURVES = 8
 

@@ -1,6 +1,6 @@
 """The flags of ``frisch loadgen`` and their bounds: ``add_arguments`` and ``validate``.
 
-``clients.loadgen.register`` adds the subcommand and calls ``add_arguments``
+``frisch.clients.cli`` adds the subcommand and calls ``add_arguments``
 on it; ``validate`` checks the parsed values against the bounds before the
 run starts anything.
 """
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from .loadgen_setup import LoadgenError
+from ._setup import LoadgenError
 
 MAX_DURATION = 3600.0
 MAX_SESSIONS = 100_000

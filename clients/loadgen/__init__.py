@@ -1,0 +1,64 @@
+"""``frisch loadgen``: drive a daemon and report what sizing a deployment needs.
+
+:class:`LoadGen` runs the phases (daemon, create sessions, publish while
+querying and watching, drain, optional raw-zenoh baseline, clean up) from the
+parsed flags (:func:`add_arguments`, checked by :func:`validate`) and returns
+the result fields that ``frisch loadgen --json`` prints; :func:`render_report`
+is the table printed without ``--json``. Publishers, the querier and the
+baseline sink are separate processes (multiprocessing, spawn); every wait is
+bounded.
+
+>>> session_names("loadgen/run1", 3)
+['loadgen/run1/s00000', 'loadgen/run1/s00001', 'loadgen/run1/s00002']
+>>> assign(["a", "b", "c"], 2)
+[['a', 'c'], ['b']]
+>>> latency_summary([0.001, 0.002, 0.003])["p50"]
+2.0
+"""
+
+from ._args import (
+    MAX_DURATION,
+    MAX_PUBLISHERS,
+    MAX_SESSIONS,
+    MAX_WATCHERS,
+    add_arguments,
+    validate,
+)
+from ._daemon import SpawnedDaemon, free_port
+from ._publisher import PayloadRing, make_data, ring_rows
+from ._report import LATENCY_KEYS, finite_or_none, render_report
+from ._run import LoadGen
+from ._setup import LoadgenError, assign, pipelined, resolve_config, session_names
+from ._stats import Decimator, ProcProbe, latency_summary, match_update_latency
+from ._watch import MAX_ARRIVALS, Watchers
+from ._workers import WorkerError
+
+__all__ = [
+    "LATENCY_KEYS",
+    "MAX_ARRIVALS",
+    "MAX_DURATION",
+    "MAX_PUBLISHERS",
+    "MAX_SESSIONS",
+    "MAX_WATCHERS",
+    "Decimator",
+    "LoadGen",
+    "LoadgenError",
+    "PayloadRing",
+    "ProcProbe",
+    "SpawnedDaemon",
+    "Watchers",
+    "WorkerError",
+    "add_arguments",
+    "assign",
+    "finite_or_none",
+    "free_port",
+    "latency_summary",
+    "make_data",
+    "match_update_latency",
+    "pipelined",
+    "render_report",
+    "resolve_config",
+    "ring_rows",
+    "session_names",
+    "validate",
+]

@@ -1,0 +1,89 @@
+"""The ``--baseline`` phase of ``frisch loadgen``: the run's publishers against a raw sink.
+
+The same publisher processes and pattern as the service phase, pointed at a
+count-only zenoh subscriber (:mod:`._sink`) on a free loopback port instead of
+the daemon; ``ratio`` = the service's accounted rate / the sink's received rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from typing import Any
+
+from ._daemon import free_port
+from ._publisher import publisher_main
+from ._setup import LoadgenError
+from ._sink import sink_main
+from ._workers import Pool
+
+Tick = Callable[[Pool, float, str, int], None]
+
+
+class Baseline:
+    """Start the sink and the baseline publishers now: they idle until :meth:`run`.
+
+    Started before the service phase so that their start-up (seconds of
+    imports on a loaded machine) overlaps it instead of adding to it.
+    ``make_specs(endpoint, tag)`` gives the publisher specs of the run.
+    """
+
+    def __init__(self, a: argparse.Namespace,
+                 make_specs: Callable[[str, str], list[dict[str, Any]]]) -> None:
+        self.a = a
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.specs = make_specs(endpoint, "b")
+        wait_go = 2 * a.duration + a.drain_timeout + a.final_wait + 300.0
+        for spec in self.specs:
+            spec["go_timeout"] = wait_go
+        self.sink_pool = Pool(0)
+        self.sink = self.sink_pool.start("sink", sink_main, {"endpoint": endpoint,
+                                                             "prefix": a.prefix,
+                                                             "lifetime": wait_go + 600.0},
+                                         with_progress=False)
+        self.pool = Pool(len(self.specs))
+
+    def start_publishers(self) -> None:
+        self.sink_pool.ready(timeout=60.0)       # publishers in client mode need it listening
+        for k, spec in enumerate(self.specs):
+            self.pool.start(f"baseline-{k}", publisher_main, spec)
+
+    def run(self, progress: Any, tick: Tick, service_rate: float) -> dict[str, Any]:
+        """Publish for ``--duration``, count what the sink received; -> the baseline fields."""
+        a = self.a
+        pool = self.pool
+        pool.ready(timeout=120.0)
+        unmatched = sum(w.info.get("unmatched", 0) for w in pool.workers if w.info)
+        if unmatched:
+            raise LoadgenError(f"{unmatched} baseline publishers never matched the sink")
+        progress.note("baseline: the same publishers against a count-only zenoh subscriber ...")
+        pubs = list(pool.workers)
+        t0 = time.monotonic() + 0.2
+        pool.go(t0, t0 + a.duration)
+        pool.collect(pubs, timeout=a.duration + 60.0,
+                     tick=lambda: tick(pool, t0, "raw ", len(pubs)))
+        progress.finish()
+        results = [w.result for w in pubs if w.result]
+        sent = sum(r["sent_messages"] for r in results)
+        t_last = max(r["t_last"] for r in results)
+        received, t_seen = 0, time.monotonic()
+        deadline = time.monotonic() + a.drain_timeout
+        while time.monotonic() < deadline:
+            self.sink.send("count")
+            _, received, t_seen = self.sink.expect("count", 10.0)
+            if received >= sent:
+                break
+            time.sleep(0.01)
+        # the same definition as accounted_messages_per_s: start -> everything received
+        base = received / max(t_seen - t0, 1e-9)
+        return dict(
+            baseline_messages_per_s=base, baseline_samples_per_s=base * a.rows,
+            baseline_sent_messages=sent, baseline_received_messages=received,
+            baseline_lost_messages=sent - received,
+            baseline_sent_messages_per_s=sent / max(t_last - t0, 1e-9),
+            ratio=service_rate / base if base else None)
+
+    def close(self) -> None:
+        self.pool.close()
+        self.sink_pool.close()
