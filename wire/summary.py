@@ -1,4 +1,9 @@
-"""One-line summaries of an estimate, shared by ``frisch get``, ``watch`` and the demo."""
+"""One-line summaries of an estimate, for ``frischd --demo`` (``service/demo.py``) only.
+
+Terminal formatting is presentation, not wire format: the clients use
+:mod:`frisch.clients.view` (the same functions). This module goes once the
+demo no longer imports it (the service cannot import ``clients``).
+"""
 
 from __future__ import annotations
 

@@ -29,6 +29,7 @@ from ._plot import add_plot_command
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """Every ``frisch`` subcommand; each sets ``func``, the ``cmd_*`` that runs it."""
     common = common_parser()
     p = argparse.ArgumentParser(prog="frisch", description="Frisch client: sessions, feeds, "
                                 "estimates, live views, benchmarks and load tests.")
@@ -112,6 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; its exit code (error replies and bad values: 2, printed to stderr)."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)

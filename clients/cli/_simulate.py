@@ -1,4 +1,4 @@
-"""Named synthetic data scenarios for ``frisch feed --simulate`` and the load generator.
+"""Named synthetic data scenarios for ``frisch feed --simulate``.
 
 Each scenario is the model of a paper's example, through the kind's own
 ``simulate`` so data and estimator agree on the model.
