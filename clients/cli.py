@@ -221,7 +221,7 @@ def cmd_kinds(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from .benchmarks import all_cases, run_cases
+    from frisch.estimators.bench import all_cases, run_cases
 
     cases = all_cases(quick=args.quick, only=args.only)
     if not cases:

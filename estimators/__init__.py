@@ -2,36 +2,42 @@
 
 Pure mathematics: numpy and scipy only, no I/O, no threads, no zenoh.
 
->>> import estimators
+The protocol (:class:`Estimator`, :class:`Config`), the registry (:func:`create`,
+:func:`get`, :func:`kinds`, :func:`from_state`, :func:`register`), the errors and
+the input checks are named here; the kinds live in one subpackage per family,
+each registering its kinds when imported (this module imports all four):
+
+* :mod:`frisch.estimators.static` -- ``frisch``, ``bbrf``;
+* :mod:`frisch.estimators.dynamic` -- ``rls``, ``frisch-dynamic``, ``rafs``, ``rfs``;
+* :mod:`frisch.estimators.coloured` -- ``frisch-coloured``, ``rfs-coloured``;
+* :mod:`frisch.estimators.toolbox` -- ``frisch-pair``, ``noisy-ar``, ``blind-fir``,
+  ``eiv-filter``.
+
+:mod:`frisch.estimators.checks` is the conformance suite every kind passes, and
+:mod:`frisch.estimators.bench` the micro-benchmarks behind ``frisch bench``.
+
+>>> from frisch import estimators
 >>> est = estimators.create("bbrf", n=3, m=20)
->>> sorted(estimators.kinds())  # doctest: +SKIP
+>>> est.width
+3
+>>> sorted(estimators.kinds())[:4]
+['bbrf', 'blind-fir', 'eiv-filter', 'frisch']
 """
 
 from __future__ import annotations
 
-import importlib
-
-from .base import Config, Estimator, check_rows, to_plain
-from .errors import ConfigError, EstimatorError, RowsError, StateVersionError, UnknownKindError
-from .registry import create, from_state, get, kinds, register
-
-# Modules that register kinds. A module listed here that does not exist yet is
-# skipped, so families can land independently.
-_FAMILIES = (
-    "static",       # frisch, bbrf (Frisch simplex, Maxcor, bounding box)
-    "dynamic",      # rls, frisch-dynamic, rafs, rfs
-    "coloured",     # frisch-coloured, rfs-coloured
-    "pair",         # frisch-pair (Criterion 1)
-    "noisy_ar",     # noisy-ar
-    "blind_fir",    # blind-fir
-    "eiv_filter",   # eiv-filter
+from . import coloured, dynamic, static, toolbox
+from ._base import Config, Estimator, to_plain
+from ._errors import ConfigError, EstimatorError, RowsError, StateVersionError, UnknownKindError
+from ._registry import create, from_state, get, kinds, register
+from ._validate import (
+    check_bool,
+    check_choice,
+    check_float,
+    check_int,
+    check_magnitude,
+    check_rows,
 )
-for _name in _FAMILIES:
-    try:
-        importlib.import_module(f"{__name__}.{_name}")
-    except ModuleNotFoundError as _exc:  # family not written yet
-        if _exc.name != f"{__name__}.{_name}":
-            raise
 
 __all__ = [
     "Config",
@@ -41,11 +47,20 @@ __all__ = [
     "RowsError",
     "StateVersionError",
     "UnknownKindError",
+    "check_bool",
+    "check_choice",
+    "check_float",
+    "check_int",
+    "check_magnitude",
     "check_rows",
+    "coloured",
     "create",
+    "dynamic",
     "from_state",
     "get",
     "kinds",
     "register",
+    "static",
     "to_plain",
+    "toolbox",
 ]

@@ -16,8 +16,18 @@ from __future__ import annotations
 import argparse
 import math
 
-from frisch.clients.benchmarks import time_per_update
-from frisch.clients.benchmarks.dynamic import BATCH, ORDERS, _feeder
+import numpy as np
+
+from frisch.estimators.bench import feeder, time_per_update
+from frisch.estimators.dynamic import arx_rows, default_system
+
+ORDERS = (1, 2, 4, 8)   # as the dynamic cases of ``frisch bench``
+BATCH = 50
+
+
+def _feeder(kind: str, order: int, per_call: int):
+    rows = arx_rows(20_000, np.random.default_rng(order), **default_system(order, order, 1))
+    return feeder(kind, {"na": order, "nb": order}, rows, per_call)
 
 
 def main() -> None:

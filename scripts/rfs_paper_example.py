@@ -19,8 +19,7 @@ import argparse
 import numpy as np
 
 from frisch import estimators
-from frisch.estimators.dyn_frisch import yw_path
-from frisch.estimators.dynamic import arx_rows
+from frisch.estimators.dynamic import arx_rows, yw_path
 
 CHECKPOINTS = (50, 100, 200, 500, 1000, 2000, 5000, 10000, 20000)
 

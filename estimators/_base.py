@@ -1,0 +1,302 @@
+"""The estimator protocol shared by every kind.
+
+Modelled on river's ``learn_one`` and scikit-learn's ``partial_fit``, but
+batch-first:
+
+* a config dataclass, validated at construction (:class:`ConfigError` names the
+  parameter);
+* ``update(rows)`` takes a 2-D float array (one row per time step) and leaves
+  the state unchanged when it raises;
+* ``estimate()`` returns a plain, msgpack-able dict with finite numbers only;
+* ``state()`` / ``from_state()`` round-trip the whole state exactly;
+* the registry (:func:`frisch.estimators.register`) maps a kind name to the class.
+
+Subclasses implement ``_init_state``, ``_update``, ``_estimate``,
+``_get_state`` and ``_set_state``; this base does the validation and the
+conversions so that every kind behaves the same at its edges.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ._errors import ConfigError, StateVersionError
+from ._validate import check_rows
+
+
+@dataclasses.dataclass
+class Config:
+    """Base for estimator configs. Subclasses add fields and ``validate()``.
+
+    ``validate`` must raise :class:`ConfigError` naming the parameter, and may
+    normalise values in place (e.g. a list into a tuple, an int into a float).
+    """
+
+    def validate(self) -> None:  # pragma: no cover - overridden
+        pass
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> Config:
+        names = {f.name for f in dataclasses.fields(cls)}
+        for key in values:
+            if key not in names:
+                raise ConfigError(key, f"unknown parameter (known: {', '.join(sorted(names))})")
+        missing = [
+            f.name
+            for f in dataclasses.fields(cls)
+            if f.name not in values
+            and f.default is dataclasses.MISSING
+            and f.default_factory is dataclasses.MISSING  # type: ignore[misc]
+        ]
+        if missing:
+            raise ConfigError(missing[0], "required parameter is missing")
+        cfg = cls(**values)
+        cfg.validate()
+        return cfg
+
+    def to_dict(self) -> dict[str, Any]:
+        return to_plain(dataclasses.asdict(self))
+
+    @classmethod
+    def schema(cls) -> dict[str, dict[str, Any]]:
+        out: dict[str, dict[str, Any]] = {}
+        for f in dataclasses.fields(cls):
+            entry: dict[str, Any] = {"type": str(f.type)}
+            if f.default is not dataclasses.MISSING:
+                entry["default"] = to_plain(f.default)
+            elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+                entry["default"] = to_plain(f.default_factory())  # type: ignore[misc]
+            else:
+                entry["required"] = True
+            doc = f.metadata.get("doc") if f.metadata else None
+            if doc:
+                entry["doc"] = doc
+            out[f.name] = entry
+        return out
+
+
+class Estimator:
+    """Base class of every estimator kind.
+
+    Class attributes a subclass sets:
+
+    ``kind``            registry name (``"bbrf"``).
+    ``ConfigClass``     its :class:`Config` dataclass.
+    ``row_recursive``   True when k single-row updates equal one k-row update
+                        (to 1e-12); the conformance suite checks it.
+    ``columns``         human description of a row (``"x1..xn"``, ``"u, y"``).
+    ``invalid_configs`` list of ``(config, param)`` the conformance suite
+                        expects to be rejected naming ``param``.
+    """
+
+    kind: ClassVar[str] = ""
+    ConfigClass: ClassVar[type[Config]] = Config
+    row_recursive: ClassVar[bool] = True
+    columns: ClassVar[str] = ""
+    invalid_configs: ClassVar[list[tuple[dict[str, Any], str]]] = []
+    #: The layout of ``_get_state``'s dict. Bump it when a kind's state changes
+    #: shape, so that an old snapshot is refused by name (and carried) instead of
+    #: being restored wrongly.
+    state_version: ClassVar[int] = 1
+    #: Modules the kind imports lazily on its update/estimate path (scipy: ~75 MB
+    #: of RSS). The daemon imports them when a session is created, so the first
+    #: update does not stall the ingest worker for the import.
+    preload: ClassVar[tuple[str, ...]] = ()
+
+    def __init__(self, **config: Any) -> None:
+        self.config = self.ConfigClass.from_dict(config)
+        self.samples = 0
+        self._init_state()
+
+    # ----------------------------------------------------------------- protocol
+    @property
+    def width(self) -> int:
+        """Number of columns a row must have."""
+        raise NotImplementedError
+
+    def update(self, rows: Any) -> None:
+        """Feed new samples, one row per time step.
+
+        Raises :class:`RowsError` (state unchanged) on a malformed batch.
+        """
+        x = check_rows(rows, self.width)
+        self._update(x)
+        self.samples += x.shape[0]
+
+    def estimate(self) -> dict[str, Any]:
+        """Current estimate as a plain dict (lists, floats, ints, bools, str)."""
+        est = self._estimate()
+        out: dict[str, Any] = {"kind": self.kind, "samples": int(self.samples)}
+        out.update(est)
+        out.setdefault("ready", True)
+        flags = list(out.get("flags", []))
+        plain = to_plain(out)
+        if not _all_finite(plain):          # rare: find and null the offending values
+            for path in _non_finite_paths(plain):
+                _set_path(plain, path, None)
+                flags.append(f"non_finite:{path}")
+        if flags:
+            plain["flags"] = flags
+        return plain
+
+    def reset(self) -> None:
+        """Forget every sample; keep the config."""
+        self.samples = 0
+        self._init_state()
+
+    def state(self) -> dict[str, Any]:
+        """Whole state: kind, config, sample count and the kind's arrays.
+
+        Values are Python scalars, strings, lists, dicts and numpy arrays; the
+        service's codec serialises arrays exactly (dtype, shape, raw bytes).
+        """
+        return {
+            "kind": self.kind,
+            "state_version": self.state_version,
+            "config": self.config.to_dict(),
+            "samples": int(self.samples),
+            "data": self._get_state(),
+        }
+
+    def state_nbytes(self) -> int:
+        """Approximate memory of :meth:`state`'s data: array bytes, string lengths, 8 per scalar.
+
+        What the service counts against its state limits; cheaper than :meth:`state`
+        (no copy of the config, the arrays are not converted).
+        """
+        return _nbytes(self._get_state())
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> Estimator:
+        """The estimator that ``state()`` described (raises :class:`StateVersionError`
+        for a state of another layout; a state without ``state_version`` is version 1)."""
+        version = state.get("state_version", 1)
+        if version != cls.state_version:
+            raise StateVersionError(f"{cls.kind} state of version {version!r}; this build "
+                                    f"reads version {cls.state_version}")
+        obj = cls(**state["config"])
+        obj.samples = int(state["samples"])
+        obj._set_state(state["data"])
+        return obj
+
+    # -------------------------------------------------------------- simulation
+    @classmethod
+    def example_config(cls) -> dict[str, Any]:
+        """A small valid config (used by the conformance suite and demos)."""
+        raise NotImplementedError
+
+    @classmethod
+    def simulate(cls, config: dict[str, Any], n_rows: int, rng: np.random.Generator) -> np.ndarray:
+        """Synthetic rows from the kind's model (the papers' example where one exists)."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------ to implement
+    def _init_state(self) -> None:
+        raise NotImplementedError
+
+    def _update(self, x: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _estimate(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def _get_state(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+    def _set_state(self, data: dict[str, Any]) -> None:
+        raise NotImplementedError
+
+
+# --------------------------------------------------------------------- helpers
+def _nbytes(obj: Any) -> int:
+    if isinstance(obj, np.ndarray):
+        return int(obj.nbytes)
+    if isinstance(obj, dict):
+        return sum(_nbytes(v) for v in obj.values()) + 8 * len(obj)
+    if isinstance(obj, (list, tuple)):
+        return sum(_nbytes(v) for v in obj) + 8
+    if isinstance(obj, (str, bytes)):
+        return len(obj)
+    return 8
+
+
+def to_plain(obj: Any) -> Any:
+    """numpy scalars/arrays, tuples and nested containers -> plain Python."""
+    t = type(obj)
+    if t is float or t is int or t is str or t is bool or obj is None:   # the common case
+        return obj
+    if t is list:
+        return [to_plain(v) for v in obj]
+    if t is np.ndarray:
+        return obj.tolist()
+    if isinstance(obj, dict):
+        return {str(k): to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    return obj
+
+
+def _all_finite(obj: Any) -> bool:
+    """Fast check that a plain tree holds no NaN/Inf.
+
+    A list of numbers is summed in C: a NaN or Inf makes the sum non-finite. A
+    huge but finite list can overflow to Inf, which only sends the caller to
+    the exact per-value check.
+    """
+    t = type(obj)
+    if t is float:
+        return obj - obj == 0.0
+    if t is dict:
+        for v in obj.values():
+            if not _all_finite(v):
+                return False
+        return True
+    if t is list:
+        try:
+            total = sum(obj)
+        except TypeError:                   # nested lists, strings, None
+            for v in obj:
+                if not _all_finite(v):
+                    return False
+            return True
+        return type(total) is not float or total - total == 0.0
+    return True
+
+
+def _non_finite_paths(obj: Any, prefix: str = "") -> list[str]:
+    out: list[str] = []
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            out += _non_finite_paths(v, f"{prefix}.{k}" if prefix else str(k))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            out += _non_finite_paths(v, f"{prefix}[{i}]")
+    elif isinstance(obj, float) and not math.isfinite(obj):
+        out.append(prefix)
+    return out
+
+
+def _set_path(obj: Any, path: str, value: Any) -> None:
+    """Set ``a.b[2]`` inside nested dicts/lists."""
+    import re
+
+    parts = re.findall(r"[^.\[\]]+|\[\d+\]", path)
+    for part in parts[:-1]:
+        obj = obj[int(part[1:-1])] if part.startswith("[") else obj[part]
+    last = parts[-1]
+    if last.startswith("["):
+        obj[int(last[1:-1])] = value
+    else:
+        obj[last] = value
