@@ -3,8 +3,8 @@
 :class:`ColouredConfig` (orders ``na``, ``nb``, instrument length ``l >= na + 1``
 of eq. 24 and 27, forgetting factor of eq. 45, identifiability ratio) and
 :class:`_ColouredBase`, which keeps the weighted covariance of ``z_i``
-(eq. 44-45) for ``frisch-coloured`` (:mod:`estimators.col_frisch`) and
-``rfs-coloured`` (:mod:`estimators.col_rfs`).
+(eq. 44-45) for ``frisch-coloured`` (``_frisch``) and
+``rfs-coloured`` (``_rfs``).
 """
 
 from __future__ import annotations

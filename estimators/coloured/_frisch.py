@@ -3,7 +3,7 @@
 Evaluated on the recursively updated covariances (eq. 44-45): Step 1 minimises
 ``V_k`` (eq. 33-36) over ``0 <= sigma_u <= sigma_u_max`` (eq. 47), ``theta`` by
 eq. (34); Step 2 gives ``rho_y = [r(0) .. r(na)]`` from eq. (37-43). The
-mathematics is in :mod:`estimators.col_core`.
+mathematics is in ``_moments``, ``_step1`` and ``_step2``.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Small-matrix linear algebra of the coloured-output-noise Frisch scheme.
 
-Closed forms for the 1x1 .. 3x3 blocks that :mod:`estimators.col_step1` and
-:mod:`estimators.col_step2` handle once per sample: ``A^-1 b``, ``A^-1``, the
+Closed forms for the 1x1 .. 3x3 blocks that ``_step1`` and
+``_step2`` handle once per sample: ``A^-1 b``, ``A^-1``, the
 extreme eigenvalues of the symmetric part, positive definiteness, the Cholesky
 factor and a condition-number test. No paper equation of their own; they serve
 the ``lambda_min`` of ``B_k`` (eq. 21, 41, 47), ``theta`` of eq. (34) and the

@@ -4,7 +4,7 @@ The index sets of the stacked regressor ``z`` (:class:`Layout`, with the Toeplit
 map of eq. 18 and ``J_bar`` of eq. 31), the weighted sums of eq. (44)
 (:func:`accumulate`) and the normalised blocks of eq. (17)-(30) that the two
 steps use (:class:`Blocks`, :func:`blocks`). Reference: Linden & Burnham (2008),
-see :mod:`estimators.col_core`.
+see :mod:`frisch.estimators.coloured`.
 
 Notation (paper §2): rows are ``[u_i, y_i]``;
 ``phi_i = [-y_{i-1} .. -y_{i-na}, u_{i-1} .. u_{i-nb}]`` (eq. 10),

@@ -3,7 +3,7 @@
 One Newton step on ``sigma_u`` per sample (eq. 46, Appendices A-B),
 bias-compensated recursive IV for ``theta`` (eq. 48-57), one Newton step on
 ``alpha`` per sample (eq. 58-60, Appendix C), projections of Remark 1 (eq. 47)
-and eq. (63). The mathematics is in :mod:`estimators.col_core`.
+and eq. (63). The mathematics is in ``_moments``, ``_step1`` and ``_step2``.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ eq. (32)-(36) with ``theta`` by eq. (34) and its derivatives ``V'``, ``V''``
 them), the offline global minimisation of ``V_k`` over ``0 <= sigma_u <=
 sigma_u_max`` (eq. 35, 47), and the local identifiability of ``(theta, sigma_u)``
 from the Step 1 equations (eq. 29). Reference and notation:
-:mod:`estimators.col_core`, :mod:`estimators.col_moments`.
+``_moments``.
 """
 
 from __future__ import annotations

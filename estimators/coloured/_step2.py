@@ -6,7 +6,7 @@
 Sigma_u^-1 Sigma_uy`` of eq. (63) and its ``alpha`` interval, and the offline
 solution of ``J_k = sigma_u - varsigma(alpha) = 0`` (eq. 42-43). The recursive
 kind's Newton step on ``alpha`` (eq. 58-60) uses the same pieces. Reference and
-notation: :mod:`estimators.col_core`, :mod:`estimators.col_moments`.
+notation: ``_moments``.
 """
 
 from __future__ import annotations

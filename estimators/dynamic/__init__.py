@@ -19,13 +19,13 @@ input 1, then input 2, ...).
 Kinds
 -----
 ``rls``             normalised-gain RLS, eq. 36 with the forgetting of eq. 24-26
-                    (the biased baseline), :mod:`estimators.dyn_rls`.
+                    (the biased baseline), ``_rls``.
 ``frisch-dynamic``  offline dynamic Frisch scheme on the session's covariances
-                    (eq. 25-26), solved on request, :mod:`estimators.dyn_frisch`.
+                    (eq. 25-26), solved on request, ``_frisch``.
 ``rafs``            the repeatedly applied Frisch scheme (section 4.1): the same
                     solution every ``solve_every`` samples.
 ``rfs``             the gradient-based recursive Frisch scheme (sections 4.2-4.4,
-                    Appendix A), :mod:`estimators.dyn_rfs`.
+                    Appendix A), ``_rfs``.
 
 ``arx_rows`` simulates the paper's example (eq. 51) or any other such system.
 
@@ -55,8 +55,8 @@ from __future__ import annotations
 
 from .._registry import register
 from ._blocks import Blocks, extract_blocks, window_lags
-from ._frisch import CRITERIA, FrischProblem, solve_blocks
-from ._kinds_frisch import FrischDynamic, FrischDynamicConfig, Rafs, RafsConfig
+from ._frisch import CRITERIA, FrischProblem
+from ._kinds_frisch import FrischDynamic, FrischDynamicConfig, Rafs, RafsConfig, solve_blocks
 from ._kinds_recursive import RFS, RLS, RfsConfig, RLSConfig
 from ._moments import Layout, WindowMoments
 from ._system import (

@@ -1,13 +1,13 @@
 """Covariance sub-blocks of the dynamic Frisch criteria, read off one window covariance.
 
 ``window_lags`` is the largest lag the window vector of
-:mod:`estimators.dyn_moments` must hold for a criterion; ``extract_blocks``
+``_moments`` must hold for a criterion; ``extract_blocks``
 reads off one ``Sigma_w`` the blocks (:class:`Blocks`) the criterion needs:
 ``Sigma_phibar`` (RFS paper eq. 12/14), and for Yule-Walker
 ``Sigma_zeta_phibar`` (RFS paper eq. 20), for covariance matching the lagged
 ``E[phibar_t phibar_{t-j}^T]``, j = 0..K (Guidorzi, Diversi and Soverini, Part
 II eq. 27), for the shifted relation the one-lag-larger ``Sigma_{n+1}`` (Part
-II eq. 13-17). All three names are re-exported by :mod:`estimators.dyn_frisch`.
+II eq. 13-17). All three are public names of :mod:`frisch.estimators.dynamic`.
 """
 
 from __future__ import annotations

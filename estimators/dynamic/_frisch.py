@@ -31,9 +31,9 @@ a 25-point grid on ``rho`` then bounded Brent; several inputs: a grid then
 bounded Nelder-Mead.
 
 The covariance sub-blocks the criteria read (``window_lags``, ``Blocks``,
-``extract_blocks``) are in :mod:`estimators.dyn_blocks`, the Yule-Walker
-references ``yw_gradient`` and ``yw_path`` (RFS eq. 44-47) in
-:mod:`estimators.dyn_yule_walker`; both are re-exported here.
+``extract_blocks``) are in ``_blocks``, the Yule-Walker references
+``yw_gradient`` and ``yw_path`` (RFS eq. 44-47) in ``_yule_walker``, the raw
+LAPACK calls in ``_linalg``.
 """
 
 from __future__ import annotations
@@ -46,36 +46,11 @@ import numpy as np
 # scipy is imported inside the functions that use it: importing it costs
 # ~75 MB of RSS, which a daemon whose sessions never call them need not pay.
 from ._blocks import Blocks
-
-try:  # the LAPACK gufuncs behind numpy.linalg, without the ~10 us wrapper of each call
-    from numpy.linalg import _umath_linalg as _lapack
-
-    def _eigh_raw(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return _lapack.eigh_lo(a, signature="d->dd")
-
-    def _eigvalsh_raw(a: np.ndarray) -> np.ndarray:
-        return _lapack.eigvalsh_lo(a, signature="d->d")
-
-    def _solve_raw(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        return _lapack.solve(a, b, signature="dd->d")
-except (ImportError, AttributeError):  # pragma: no cover - other numpy layouts
-    _eigh_raw, _eigvalsh_raw, _solve_raw = np.linalg.eigh, np.linalg.eigvalsh, np.linalg.solve
+from ._linalg import Singular, _eigh_raw, _eigvalsh_raw, _lmin, _solve_raw, _sym
 
 CRITERIA = ("yule-walker", "covariance-matching", "shifted-relation")
 SINGULAR_RTOL = 1e-11
 GRID = 25
-
-
-class Singular(Exception):
-    """The data covariance is singular (e.g. constant input): nothing is identifiable."""
-
-
-def _sym(a: np.ndarray) -> np.ndarray:
-    return 0.5 * (a + np.swapaxes(a, -1, -2))
-
-
-def _lmin(a: np.ndarray) -> float:
-    return float(np.linalg.eigvalsh(_sym(a))[0])
 
 
 class FrischProblem:
@@ -419,18 +394,3 @@ class FrischProblem:
         pts = self.points(self.sigma_u_of(grid))
         su = pts["sigma_u"][:, 0] if self.m == 1 else pts["sigma_u"]
         return {"sigma_u": su, "sigma_y": pts["sigma_y"]}
-
-
-def solve_blocks(blocks: Blocks, na: int, nb: int, m: int, criterion: str,
-                 curve_points: int = 0) -> dict[str, Any]:
-    """Full offline solution, or ``{"singular": reason}`` when nothing is identifiable."""
-    try:
-        prob = FrischProblem(blocks, na, nb, m)
-        sol = prob.solve(criterion)
-        if curve_points:
-            sol["curve"] = prob.curve(curve_points, sol["params"])
-    except (Singular, np.linalg.LinAlgError) as exc:
-        return {"singular": str(exc) or "singular covariance"}
-    sol["sigma_u_max"] = prob.sigma_u_max
-    sol["sigma_y_max"] = prob.sigma_y_max
-    return sol

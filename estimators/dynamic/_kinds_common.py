@@ -1,11 +1,11 @@
-"""Parts shared by the dynamic kinds of :mod:`estimators.dyn_kinds_frisch` and ``_recursive``.
+"""Parts shared by the dynamic kinds of ``_kinds_frisch`` and ``_recursive``.
 
 Config checks of the orders (RFS paper eq. 2a-2b, A3: ``nb <= na``), of the
 forgetting factor (eq. 24-26) and of the number of instruments (eq. 21); the
 invalid configs every dynamic kind rejects; the not-ready estimate and the
 ``sigma_u`` value (one float, or one per input in the MISO case); and
 ``_ArxExample``, the example config and data of every dynamic kind (RFS paper
-eq. 51, simulated by :mod:`estimators.dyn_system`).
+eq. 51, simulated by ``_system``).
 """
 
 from __future__ import annotations

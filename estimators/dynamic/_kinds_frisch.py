@@ -6,10 +6,9 @@ MISO) on the session's covariances, solved on request (RFS paper eq. 16-23,
 "Multivariable Frisch identification"); ``rafs`` the repeatedly applied Frisch
 scheme (RFS paper section 4.1): the same solution every ``solve_every``
 samples. Both keep the window moments of eq. 25-26
-(:mod:`estimators.dyn_moments`) and solve with :mod:`estimators.dyn_frisch`.
+(``_moments``) and solve with ``_frisch``.
 
-The kinds register on import; :mod:`estimators.dynamic` imports this module
-and re-exports its classes.
+:mod:`frisch.estimators.dynamic` names and registers the kinds.
 """
 
 from __future__ import annotations
@@ -23,8 +22,8 @@ import numpy as np
 from .._base import Config, Estimator
 from .._errors import ConfigError
 from .._validate import check_choice, check_int
-from ._blocks import extract_blocks, window_lags
-from ._frisch import CRITERIA, solve_blocks
+from ._blocks import Blocks, extract_blocks, window_lags
+from ._frisch import CRITERIA, FrischProblem
 from ._kinds_common import (
     _ORDER_ERRORS,
     _ArxExample,
@@ -33,7 +32,23 @@ from ._kinds_common import (
     _not_ready,
     _u_value,
 )
+from ._linalg import Singular
 from ._moments import Layout, WindowMoments
+
+
+def solve_blocks(blocks: Blocks, na: int, nb: int, m: int, criterion: str,
+                 curve_points: int = 0) -> dict[str, Any]:
+    """Full offline solution, or ``{"singular": reason}`` when nothing is identifiable."""
+    try:
+        prob = FrischProblem(blocks, na, nb, m)
+        sol = prob.solve(criterion)
+        if curve_points:
+            sol["curve"] = prob.curve(curve_points, sol["params"])
+    except (Singular, np.linalg.LinAlgError) as exc:
+        return {"singular": str(exc) or "singular covariance"}
+    sol["sigma_u_max"] = prob.sigma_u_max
+    sol["sigma_y_max"] = prob.sigma_y_max
+    return sol
 
 
 # ----------------------------------------------------------------------------- configs

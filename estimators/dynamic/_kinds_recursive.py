@@ -2,12 +2,11 @@
 
 ``rls`` is normalised-gain recursive least squares (RFS paper eq. 36 with the
 forgetting of eq. 24-26), the biased baseline, on the core of
-:mod:`estimators.dyn_rls`; ``rfs`` the gradient-based recursive Frisch scheme
+``_rls``; ``rfs`` the gradient-based recursive Frisch scheme
 (RFS paper sections 4.2-4.4, Appendix A) on the core of
-:mod:`estimators.dyn_rfs`.
+``_rfs``.
 
-The kinds register on import; :mod:`estimators.dynamic` imports this module
-and re-exports its classes.
+:mod:`frisch.estimators.dynamic` names and registers the kinds.
 """
 
 from __future__ import annotations
@@ -18,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .._base import Config, Estimator
-from .._validate import check_choice, check_float, check_int
+from .._validate import check_choice, check_float, check_int, check_rows
 from ._kinds_common import _ORDER_ERRORS, _ArxExample, _check_orders, _check_zeta, _not_ready
 from ._moments import Layout
 from ._rfs import RFSCore
@@ -239,8 +238,6 @@ class RFS(_ArxExample, Estimator):
         scheme's input noise variance, so the ``sigma_y`` gap measures the
         accuracy of the eigenvalue tracking alone.
         """
-        from .._validate import check_rows
-
         x = check_rows(rows, self.width)
         su = np.asarray(sigma_u, dtype=np.float64).reshape(-1)
         if su.shape[0] != x.shape[0] or not np.isfinite(su).all():

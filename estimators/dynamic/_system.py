@@ -5,8 +5,8 @@ measured with white, mutually uncorrelated noises (RFS paper eq. 1-3, A5-A6;
 MISO: one ``B`` and one input noise variance per input); its defaults are the
 paper's example, eq. 51 (``PAPER_A``, ``PAPER_B``, ``PAPER_SIGMA_Y``,
 ``PAPER_SIGMA_U``). ``default_system`` is the system the dynamic kinds'
-``simulate`` uses for given orders. All four names are re-exported by
-:mod:`estimators.dynamic`.
+``simulate`` uses for given orders. All are public names of
+:mod:`frisch.estimators.dynamic`.
 """
 
 from __future__ import annotations

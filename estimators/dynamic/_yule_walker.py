@@ -2,11 +2,11 @@
 
 ``yw_gradient`` is the exact ``dJ/dsigma_u`` of the Yule-Walker criterion along
 ``S(Sigma)`` (RFS paper eq. 44-47), the offline counterpart of what
-:mod:`estimators.dyn_rfs` tracks recursively; ``yw_path`` is the offline
+``_rfs`` tracks recursively; ``yw_path`` is the offline
 Yule-Walker Frisch scheme (RAFS) at every sample count, vectorised: a second,
 independent implementation of RFS eq. 14, 16a, 17, 19, 20, 23 and 50a, used by
-the tests and ``scripts/rfs_paper_example.py`` (paper section 5). Both names
-are re-exported by :mod:`estimators.dyn_frisch`.
+the tests and ``scripts/rfs_paper_example.py`` (paper section 5). Both are
+public names of :mod:`frisch.estimators.dynamic`.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ def yw_gradient(sbar: np.ndarray, szp: np.ndarray, theta: np.ndarray, sigma_y: f
     """``dJ/dsigma_u`` of the Yule-Walker criterion along ``S(Sigma)`` (RFS eq. 44-47).
 
     Exact form with a linear solve (the offline counterpart of what
-    :mod:`estimators.dyn_rfs` tracks recursively). eq. 47c is taken with
+    ``_rfs`` tracks recursively). eq. 47c is taken with
     ``abar = [1 a^T]^T``: ``d sigma_y/d sigma_u = -b^T b / (1 + a^T a)``.
     """
     a, b = theta[:na], theta[na:]

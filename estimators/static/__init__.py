@@ -36,9 +36,10 @@ from __future__ import annotations
 from .._registry import register
 from ._bbrf import BBRF, BBRFConfig
 from ._frisch import Frisch, FrischConfig
-from ._frisch_set import FrischSet, box_volume, frisch_set, kalman_test, solution_sets, window_boxes
+from ._frisch_set import box_volume, kalman_test, solution_sets, window_boxes
 from ._paper import bbrf_paper_rows, paper_alpha, paper_noise_variances
 from ._reference import reference_vertices, simplex_volume_eq8
+from ._single_set import FrischSet, frisch_set
 
 register(Frisch)
 register(BBRF)

@@ -22,9 +22,9 @@ from .._base import Config, Estimator
 from .._errors import RowsError
 from .._validate import check_bool, check_float, check_int, check_magnitude
 from ._common import MAX_ABS, _check_normalize, _describe, _field
-from ._frisch_set import frisch_set
 from ._moments import _moments_update
 from ._paper import bbrf_paper_rows
+from ._single_set import frisch_set
 
 
 @dataclasses.dataclass

@@ -1,6 +1,6 @@
 """The BBRF paper's literal formulation of the Frisch solution set, for tests and benchmarks.
 
-:mod:`estimators.frisch_set` computes the same quantities from one
+``_frisch_set`` and ``_single_set`` compute the same quantities from one
 factorisation; these functions follow the paper's equations one by one and
 are only used to check it and to time it against (``frisch bench``).
 

@@ -17,7 +17,8 @@ covariances.
   :func:`simulate_noise_free`, the ``EXAMPLE1`` system.
 
 Each ``solve`` is exported under its family's name (``solve_pair``, ...).
-The code is private: ``_pair``, ``_noisy_ar``, ``_blind_fir``, ``_eiv_filter``,
+The code is private: ``_pair``, ``_noisy_ar``, ``_blind_fir``, ``_eiv_filter`` (with
+``_interpolation``),
 and ``_lagcov`` (lagged regressors and their outer-product sums, shared by the
 first three).
 """
@@ -35,15 +36,8 @@ from ._blind_fir import (
     simulate_channels,
 )
 from ._blind_fir import solve as solve_blind_fir
-from ._eiv_filter import (
-    EXAMPLE1,
-    EIVFilter,
-    EIVFilterConfig,
-    g_matrix,
-    interpolate,
-    simulate_noise_free,
-    steady_interpolation_variances,
-)
+from ._eiv_filter import EXAMPLE1, EIVFilter, EIVFilterConfig, simulate_noise_free
+from ._interpolation import g_matrix, interpolate, steady_interpolation_variances
 from ._lagcov import accumulate_outer, accumulate_sum, lagged_regressors
 from ._noisy_ar import NoisyAR, NoisyARConfig, ar_variance, default_alpha, simulate_ar
 from ._noisy_ar import solve as solve_noisy_ar

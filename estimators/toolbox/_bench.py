@@ -29,7 +29,8 @@ import numpy as np
 
 from .._registry import create, from_state, get
 from ..bench import Case, from_scratch_case
-from ._eiv_filter import EXAMPLE1, interpolate
+from ._eiv_filter import EXAMPLE1
+from ._interpolation import interpolate
 
 
 def _sim(kind: str, cfg: dict[str, Any], n_rows: int, seed: int) -> np.ndarray:
