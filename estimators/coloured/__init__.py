@@ -29,6 +29,14 @@ The code is private: ``_example`` (the paper's simulated example, eq. 61-62),
 (notation, the layout of ``z``, covariance sums and blocks, eq. 7, 17-31, 44-45),
 ``_step1`` (eq. 32-36, 47, Appendices A-B, the identifiability test on eq. 29)
 and ``_step2`` (eq. 37-43, 63).
+
+>>> import numpy as np
+>>> from frisch.estimators import coloured
+>>> est = coloured.FrischColoured(na=1, nb=1, l=2)
+>>> est.update(coloured.coloured_rows(5000, np.random.default_rng(0)))
+>>> out = est.estimate()
+>>> out["identifiable"], [round(v, 1) for v in out["theta"]]   # a1 = -0.8, b1 = 2 (eq. 61)
+(True, [-0.8, 2.0])
 """
 
 from __future__ import annotations

@@ -21,6 +21,13 @@ The code is private: ``_pair``, ``_noisy_ar``, ``_blind_fir``, ``_eiv_filter`` (
 ``_interpolation``),
 and ``_lagcov`` (lagged regressors and their outer-product sums, shared by the
 first three).
+
+>>> import numpy as np
+>>> from frisch.estimators import toolbox
+>>> est = toolbox.NoisyAR(n=2)
+>>> est.update(toolbox.NoisyAR.simulate({"n": 2}, 4000, np.random.default_rng(0)))
+>>> est.estimate()["ready"]
+True
 """
 
 from __future__ import annotations
