@@ -2,7 +2,7 @@
 """A/B measurements of proposed daemon hot-path changes, applied as monkeypatches.
 
 An experiment harness, not a product. It patches today's ``service``
-internals (Daemon.matching, Daemon._on_estimate) to measure proposals before
+internals (Registry.matching, Queries.on_estimate) to measure proposals before
 they are written properly. When the service changes, update it or delete it.
 (The ingest patches measured here first, poll-instead-of-Event and the lean
 parse, are in the service since 68d98be and were removed from this file.)
@@ -17,9 +17,10 @@ Patches (comma-separated in FRISCH_PATCH):
 ``ke``      matching() keeps one zenoh.KeyExpr per session instead of building
             one per session per query
 ``si``      sys.setswitchinterval(FRISCH_SI or 0.0005)
-``qbytes``  estimate queries never compute an estimate: each session's reply
-            bytes are encoded once per version from the last computed estimate
-            (fresh within one publish interval) and reused
+``qbytes``  each session's reply bytes are encoded once per version (from the
+            session's per-version estimate cache) and reused; since the service
+            split it no longer reads the session's private cache, so a query
+            after an update solves once (as the service itself does)
 """
 
 from __future__ import annotations
@@ -55,8 +56,8 @@ PRIMARY = {
 def patch(names: set[str]) -> None:
     import zenoh
 
-    import frisch.service.daemon as dm
     from frisch import wire
+    from frisch.service import Queries, Registry
 
     if "si" in names:
         sys.setswitchinterval(float(os.environ.get("FRISCH_SI", "0.0005")))
@@ -66,11 +67,10 @@ def patch(names: set[str]) -> None:
         def matching(self, key_expr: str, channel: str) -> list:
             found = wire.split_channel_key(self.prefix, key_expr)
             if found is not None and found[1] == channel and not any(c in found[0] for c in "*$"):
-                s = self.sessions.get(found[0])
+                s = self.get(found[0])
                 return [s] if s is not None else []
             qke = zenoh.KeyExpr(key_expr)
-            with self._reg_lock:
-                candidates = list(self.sessions.values())
+            candidates = self.sessions()
             out = []
             for s in candidates:
                 k = cache.get((s.name, channel))
@@ -80,33 +80,30 @@ def patch(names: set[str]) -> None:
                 if qke.intersects(k):
                     out.append(s)
             return out
-        dm.Daemon.matching = matching
+        Registry.matching = matching
     if "qbytes" in names:
         encoded: dict[str, tuple[int, bytes, str]] = {}
 
-        def _on_estimate(self, query) -> None:
-            self.counters["queries"] += 1
+        def on_estimate(self, query) -> None:
+            self.registry.counters["queries"] += 1
             with query:
                 try:
-                    for sess in self.matching(str(query.key_expr), "estimate"):
+                    for sess in self.registry.matching(str(query.key_expr), "estimate"):
                         v = sess.version
                         c = encoded.get(sess.name)
                         if c is None or c[0] != v:
-                            with sess.lock:
-                                if sess._cache is None:
-                                    est = sess.snapshot_estimate()
-                                else:
-                                    est = dict(sess._cache)
-                                    est["stream"] = sess.stream_info()
+                            with sess.lock:      # the estimate cached per version
+                                est = sess.snapshot_estimate()
                             body = {"v": wire.VERSION, "name": sess.name, "kind": sess.kind,
-                                    "daemon": self.cfg.id, "time": time.time(), "estimate": est}
+                                    "daemon": self.daemon_id, "time": time.time(),
+                                    "estimate": est}
                             c = encoded[sess.name] = (
                                 v, wire.encode(body),
                                 wire.channel_key(self.prefix, sess.name, "estimate"))
                         query.reply(c[2], c[1])
                 except Exception as exc:
-                    self._reply_err(query, "internal", repr(exc))
-        dm.Daemon._on_estimate = _on_estimate
+                    query.reply_err(wire.encode_error("internal", repr(exc)))
+        Queries.on_estimate = on_estimate
 
 
 def run_daemon(argv: list[str]) -> int:

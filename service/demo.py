@@ -58,11 +58,11 @@ class Demo:
                 reply = self._create(z, name, kind, config)
                 if reply is None:
                     continue
-                pub = z.declare_publisher(wire.channel_key(d.prefix, name, "samples"),
+                pub = z.declare_publisher(wire.channel_key(d.cfg.prefix, name, "samples"),
                                           congestion_control=zenoh.CongestionControl.BLOCK)
                 feeds.append((name, kind, config, pub, [0]))
             print(f"frischd demo: feeding {len(feeds)} sessions on {', '.join(endpoints)} "
-                  f"(prefix {d.prefix!r}); try in another shell:  "
+                  f"(prefix {d.cfg.prefix!r}); try in another shell:  "
                   f".venv/bin/frisch watch 'demo/**'", flush=True)
             t0 = time.time()
             next_print = t0 + 1.0
@@ -76,7 +76,7 @@ class Demo:
                     self._print(z, time.time() - t0)
 
     def _create(self, z: zenoh.Session, name: str, kind: str, config: dict):
-        key = wire.channel_key(self.daemon.prefix, name, "create")
+        key = wire.channel_key(self.daemon.cfg.prefix, name, "create")
         payload = wire.encode({"v": wire.VERSION, "kind": kind, "config": config,
                                "exist_ok": True})
         for reply in z.get(key, payload=payload, timeout=5.0):
@@ -87,7 +87,7 @@ class Demo:
         return None
 
     def _print(self, z: zenoh.Session, elapsed: float) -> None:
-        key = wire.channel_key(self.daemon.prefix, "demo/**", "estimate")
+        key = wire.channel_key(self.daemon.cfg.prefix, "demo/**", "estimate")
         lines = []
         for reply in z.get(key, timeout=2.0):
             if reply.ok is None:

@@ -1,6 +1,6 @@
 """The samples hot path: zenoh's FIFO channel -> one worker applying batches.
 
-The daemon's wildcard samples subscriber hands every sample to a bounded
+The worker's wildcard samples subscriber hands every sample to a bounded
 zenoh ``FifoChannel`` in Rust, so receiving a sample never needs the GIL
 (a Python callback per sample did: at 50k messages/s its thread fought the
 worker and the queryables for the interpreter). One worker thread pulls the
@@ -9,8 +9,9 @@ reception waits, which back-pressures ``BLOCK`` publishers through TCP:
 nothing is dropped, and memory is bounded by ``max_channel_messages``
 samples in the channel plus ``max_pending_bytes`` in the worker's pass.
 
-For every session the worker checks each message (schema, width, sequence
-numbers) on its own, then joins the rows of that session's valid messages
+For every session the worker checks each message on its own (the schema
+through :func:`frisch.wire.parse_samples`, which leaves the raw form as
+bytes; then width and sequence numbers), then joins the rows of that session's valid messages
 into one array and makes one ``estimator.update`` call. numpy's per-call
 overhead (a few µs) is paid once per group, not once per message.
 
@@ -29,15 +30,16 @@ import time
 import traceback
 from typing import TYPE_CHECKING, Any
 
-import msgpack
 import numpy as np
+import zenoh
 
 from frisch import estimators, wire
 
 from . import logs
+from .config import Limits
+from .registry import Registry
 
 if TYPE_CHECKING:
-    from .daemon import Daemon
     from .session import Session
 
 MAX_DRAIN = 20_000          # messages taken per pass: bounds the latency of a pass
@@ -47,70 +49,17 @@ YIELD_EVERY = 0.0001        # seconds of work in a pass between GIL yields (quer
 MAX_GROUP_ROWS = 200_000    # rows joined into one update
 
 
-class Message:
-    __slots__ = ("rows", "raw", "r", "c", "pub", "seq", "size")
-
-    def __init__(self, rows: np.ndarray | None, raw: bytes | None, r: int, c: int,
-                 pub: str | None, seq: int | None, size: int) -> None:
-        self.rows, self.raw, self.r, self.c, self.pub, self.seq = rows, raw, r, c, pub, seq
-        self.size = size
-
-
-def parse(payload: bytes, max_rows: int, max_cols: int) -> Message:
-    """Schema checks of one samples message, without touching numpy for raw data."""
-    try:
-        msg = msgpack.unpackb(payload, raw=False, strict_map_key=False)
-    except Exception as exc:
-        raise wire.WireError("bad_payload", f"not valid msgpack: {exc}") from None
-    # fast path: the raw form as the clients send it, every field well-formed
-    if type(msg) is dict and len(msg) == 5:
-        data = msg.get("data")
-        shape = msg.get("shape")
-        pub = msg.get("pub")
-        seq = msg.get("seq")
-        if (type(data) is bytes and type(shape) is list and len(shape) == 2
-                and type(pub) is str and type(seq) is int and seq >= 0 and msg.get("v") == 1):
-            r, c = shape
-            if (type(r) is int and type(c) is int and 0 <= r <= max_rows and 0 <= c <= max_cols
-                    and len(data) == 8 * r * c):
-                return Message(None, data, r, c, pub, seq, len(payload))
-    if type(msg) is not dict:
-        raise wire.WireError("bad_payload", "samples message must be a map")
-    if msg.get("v", 1) != wire.VERSION:
-        raise wire.WireError("bad_version", f"unsupported schema version {msg.get('v')!r}")
-    pub = msg.get("pub")
-    seq = msg.get("seq")
-    if pub is not None and type(pub) is not str:
-        raise wire.WireError("bad_payload", "pub must be a string")
-    if seq is not None and (type(seq) is not int or seq < 0):
-        raise wire.WireError("bad_payload", "seq must be a non-negative integer")
-    data = msg.get("data")
-    if data is not None:
-        shape = msg.get("shape")
-        if (type(shape) is not list or len(shape) != 2 or type(shape[0]) is not int
-                or type(shape[1]) is not int or shape[0] < 0 or shape[1] < 0):
-            raise wire.WireError("bad_shape", "shape must be [rows, cols] of non-negative integers")
-        if type(data) is not bytes:
-            raise wire.WireError("bad_payload", "data must be bytes")
-        r, c = shape
-        if r > max_rows:
-            raise wire.WireError("too_many_rows", f"{r} rows in one message exceeds {max_rows}")
-        if c > max_cols:
-            raise wire.WireError("bad_shape", f"{c} columns exceeds {max_cols}")
-        if len(data) != 8 * r * c:
-            raise wire.WireError("bad_shape", f"{len(data)} bytes do not hold a {r}x{c} "
-                                              "float64 array")
-        return Message(None, data, r, c, pub, seq, len(payload))
-    # the slower, hand-written form (lists of lists)
-    rows, pub, seq = wire.decode_samples(payload, max_rows=max_rows, max_cols=max_cols)
-    return Message(rows, None, rows.shape[0], rows.shape[1], pub, seq, len(payload))
-
-
 class IngestWorker:
-    """One thread applying queued sample messages to their sessions."""
+    """One thread applying queued sample messages to the sessions of ``registry``.
 
-    def __init__(self, daemon: Daemon) -> None:
-        self.daemon = daemon
+    ``start(z)`` declares the wildcard samples subscriber on ``z`` and starts
+    the thread; ``stop()`` undeclares it first, then applies what is queued.
+    ``process(batch)`` is one pass over ``(key, payload)`` pairs (no network).
+    """
+
+    def __init__(self, registry: Registry, limits: Limits) -> None:
+        self.registry = registry
+        self.limits = limits
         self.queue: collections.deque = collections.deque()
         self._wake = threading.Event()   # set by stop()
         self._stop = threading.Event()
@@ -121,24 +70,45 @@ class IngestWorker:
         self.bytes_in = 0            # payload bytes taken from the channel
         self.bytes_out = 0           # payload bytes processed
         self.waits = 0               # passes that left samples waiting (back-pressure)
-        self.max_pending_bytes = daemon.cfg.limits.max_pending_bytes
+        self.max_pending_bytes = limits.max_pending_bytes
+        self._subscriber: Any = None
         self._source: Any = None     # the samples subscriber's channel (zenoh Handler)
         self._carry: tuple[str, bytes] | None = None   # pulled, kept for the next pass
 
-    def attach(self, handler: Any) -> None:
-        """Pull samples from ``handler`` (a zenoh ``FifoChannel`` handler) from now on."""
-        self._source = handler
+    def start(self, z: zenoh.Session) -> None:
+        """Subscribe to ``<prefix>/**/@samples`` on ``z`` and start the worker thread.
 
-    def start(self) -> None:
+        Samples go into a bounded channel in Rust (no GIL per sample); the
+        worker pulls it in bulk.
+        """
+        self._subscriber = z.declare_subscriber(
+            wire.channel_key(self.registry.prefix, "**", "samples"),
+            zenoh.handlers.FifoChannel(self.limits.max_channel_messages))
+        self._source = self._subscriber.handler
         self._thread.start()
 
     def stop(self, timeout: float = 5.0) -> None:
+        """No new samples, then apply what is queued (so a final snapshot holds every row)."""
+        if self._subscriber is not None:
+            try:
+                self._subscriber.undeclare()
+            except Exception:
+                pass
+            self._subscriber = None
         self._stop.set()
         self._wake.set()
-        self._thread.join(timeout=timeout)
+        if self._thread.is_alive():
+            self._thread.join(timeout=timeout)
 
     def pending(self) -> int:
         return len(self.queue) + (self._carry is not None)
+
+    def status(self) -> dict[str, Any]:
+        """The ``ingest`` part of the daemon's status reply."""
+        return {"ingest": {"pending_messages": self.pending(),
+                           "pending_bytes": self.bytes_in - self.bytes_out,
+                           "backpressure_waits": self.waits, "passes": self.passes,
+                           "busy_seconds": round(self.busy_seconds, 6)}}
 
     def _pull(self) -> bool:
         """Move samples from zenoh's channel into the queue, within one pass's bounds.
@@ -207,7 +177,7 @@ class IngestWorker:
             try:
                 self.process(batch)
             except Exception as exc:   # never let the worker die
-                self.daemon._count_error("internal")
+                self.registry.count_error("internal")
                 logs.log("internal_error", "error", code="internal", message=repr(exc),
                          trace=traceback.format_exc(limit=4))
             self.busy_seconds += time.perf_counter() - t0
@@ -216,11 +186,13 @@ class IngestWorker:
 
     # ------------------------------------------------------------------ work
     def process(self, batch: list[tuple[str, bytes]]) -> None:
-        d = self.daemon
-        lim = d.cfg.limits
-        by_key = d._by_samples_key
-        groups: dict[Session, list[Message]] = {}
-        counters = d.counters
+        reg = self.registry
+        lim = self.limits
+        lookup = reg.by_samples_key
+        count_error = reg.count_error
+        parse = wire.parse_samples
+        groups: dict[Session, list[wire.Samples]] = {}
+        counters = reg.counters
         counters["messages"] += len(batch)
         last_yield = time.perf_counter()
         for i, (key, payload) in enumerate(batch):
@@ -229,9 +201,9 @@ class IngestWorker:
                 if now - last_yield > YIELD_EVERY:
                     time.sleep(0)      # let a waiting query thread take the GIL
                     last_yield = now
-            sess = by_key.get(key)
+            sess = lookup(key)
             if sess is None:
-                d.unknown_samples(key)
+                self._unknown(key)
                 continue
             try:
                 if len(payload) > lim.max_payload_bytes:
@@ -240,7 +212,7 @@ class IngestWorker:
                 m = parse(payload, lim.max_rows_per_message, lim.max_width)
             except wire.WireError as exc:
                 sess.count_error(exc.code)
-                d._count_error(exc.code)
+                count_error(exc.code)
                 logs.log("bad_samples", "warn", limit_key=(sess.name, exc.code),
                          session=sess.name, code=exc.code, message=exc.message)
                 continue
@@ -257,19 +229,32 @@ class IngestWorker:
             accepted, failures = apply_group(sess, msgs)
             counters["samples"] += accepted
             for code, count, rows in failures:
-                d._count_error(code, count)
+                count_error(code, count)
                 logs.log("bad_samples", "warn", limit_key=(sess.name, code), session=sess.name,
                          code=code, rows=rows, messages=count)
 
+    def _unknown(self, key: str) -> None:
+        """Samples for a name with no session: an error if we own the name, else not ours."""
+        reg = self.registry
+        found = wire.split_channel_key(reg.prefix, key)
+        name = found[0] if found else key
+        reg.counters["messages"] -= 1
+        if found is None or not reg.owns(name):
+            return
+        reg.counters["messages"] += 1
+        reg.count_error("unknown_session")
+        logs.log("bad_samples", "warn", limit_key=(name, "unknown_session"),
+                 session=name, code="unknown_session", message="no such session")
 
-def apply_group(sess: Session, msgs: list[Message]) -> tuple[int, list[tuple[str, int, int]]]:
+
+def apply_group(sess: Session, msgs: list[wire.Samples]) -> tuple[int, list[tuple[str, int, int]]]:
     """Apply one session's messages in order. -> (accepted rows, [(code, messages, rows)])."""
     width = sess.estimator.width
     failures: dict[str, list[int]] = {}
     with sess.lock:
         st = sess.stream
         st["messages"] += len(msgs)
-        parts: list[Message] = []
+        parts: list[wire.Samples] = []
         for m in msgs:
             skip = sess.position(m.pub, m.seq, m.r)
             if skip is None:
@@ -283,7 +268,7 @@ def apply_group(sess: Session, msgs: list[Message]) -> tuple[int, list[tuple[str
                 f[1] += m.r - skip
                 continue
             if skip:
-                m = _tail(m, skip)
+                m = m.tail(skip)
             parts.append(m)
         if not parts:
             return 0, [(c, v[0], v[1]) for c, v in failures.items()]
@@ -323,7 +308,7 @@ def _code(sess: Session, exc: Exception) -> str:
     return "internal"
 
 
-def _reject(sess: Session, m: Message, code: str, failures: dict[str, list[int]]) -> None:
+def _reject(sess: Session, m: wire.Samples, code: str, failures: dict[str, list[int]]) -> None:
     sess.stream["rejected"] += m.r
     sess.record_error(code)
     f = failures.setdefault(code, [0, 0])
@@ -331,14 +316,7 @@ def _reject(sess: Session, m: Message, code: str, failures: dict[str, list[int]]
     f[1] += m.r
 
 
-def _tail(m: Message, skip: int) -> Message:
-    if m.raw is not None:
-        return Message(None, m.raw[8 * skip * m.c:], m.r - skip, m.c, m.pub, m.seq, m.size)
-    assert m.rows is not None
-    return Message(m.rows[skip:], None, m.r - skip, m.c, m.pub, m.seq, m.size)
-
-
-def _join(parts: list[Message], width: int) -> np.ndarray:
+def _join(parts: list[wire.Samples], width: int) -> np.ndarray:
     if all(p.raw is not None for p in parts):
         # a bytearray copy: estimators get a writable array that owns its memory
         raw = bytearray().join(p.raw for p in parts)  # type: ignore[misc]

@@ -10,45 +10,49 @@ from collections.abc import Iterator
 from typing import Any
 
 from .config import Limits
+from .errors import DaemonError
 
 ORDER_KEYS = ("na", "nb", "n_zeta", "l", "n_inputs", "order", "q")
 WIDTH_KEYS = ("n",)
 WINDOW_KEYS = ("m", "window")
 
 
-class LimitError(Exception):
-    def __init__(self, code: str, message: str) -> None:
-        super().__init__(message)
-        self.code = code
-
-
 def check_config(config: Any, lim: Limits) -> None:
-    """Raise :class:`LimitError` when a config would exceed a limit."""
+    """Raise :class:`DaemonError` (``limit_exceeded``, ``invalid_config``) when a config
+    would exceed a limit.
+
+    >>> check_config({"n": 3, "m": 20}, Limits())
+    >>> try:
+    ...     check_config({"n": 3, "m": 2_000_000}, Limits())
+    ... except DaemonError as exc:
+    ...     print(exc.code, exc.message)
+    limit_exceeded m=2000000 exceeds max_window=1000000
+    """
     if not isinstance(config, dict):
-        raise LimitError("invalid_config", "config must be a map")
+        raise DaemonError("invalid_config", "config must be a map")
     for keys, cap, what in ((ORDER_KEYS, lim.max_order, "max_order"),
                             (WIDTH_KEYS, lim.max_width, "max_width"),
                             (WINDOW_KEYS, lim.max_window, "max_window")):
         for k in keys:
             v = config.get(k)
             if isinstance(v, (int, float)) and not isinstance(v, bool) and v > cap:
-                raise LimitError("limit_exceeded", f"{k}={v} exceeds {what}={cap}")
+                raise DaemonError("limit_exceeded", f"{k}={v} exceeds {what}={cap}")
     # any other size-like number (a kind this check does not know) is bounded too
     for path, v in _numbers(config):
         if abs(v) > lim.max_config_int:
-            raise LimitError("limit_exceeded",
+            raise DaemonError("limit_exceeded",
                              f"{path}={v} exceeds max_config_int={lim.max_config_int}")
     m, n = config.get("m"), config.get("n")
     if (isinstance(m, int) and isinstance(n, int) and not isinstance(m, bool)
             and not isinstance(n, bool) and m * n > lim.max_window_cells):
-        raise LimitError("limit_exceeded", f"window m*n={m * n} exceeds "
+        raise DaemonError("limit_exceeded", f"window m*n={m * n} exceeds "
                                            f"max_window_cells={lim.max_window_cells}")
 
 
 def _numbers(obj: Any, path: str = "config", depth: int = 0) -> Iterator[tuple[str, int]]:
     """Every Python int inside a config (nested maps and lists), with its path."""
     if depth > 8:
-        raise LimitError("invalid_config", f"{path}: nested deeper than 8 levels")
+        raise DaemonError("invalid_config", f"{path}: nested deeper than 8 levels")
     if isinstance(obj, bool):
         return
     if isinstance(obj, int):

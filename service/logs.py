@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from typing import Any
+from typing import Any, TextIO
 
 LEVELS = {"debug": 10, "info": 20, "warn": 30, "error": 40}
 _level = LEVELS["info"]
@@ -23,6 +23,14 @@ _stream = sys.stderr
 def set_level(name: str) -> None:
     global _level
     _level = LEVELS.get(name, 20)
+
+
+def set_stream(stream: TextIO) -> TextIO:
+    """Write log lines to ``stream`` from now on (default stderr); returns the previous one."""
+    global _stream
+    with _lock:
+        previous, _stream = _stream, stream
+    return previous
 
 
 def _fmt(value: Any) -> str:

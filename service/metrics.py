@@ -13,40 +13,52 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from . import logs
-
-if TYPE_CHECKING:
-    from .daemon import Daemon
+from .config import DaemonConfig
+from .publisher import Publisher
+from .registry import Registry
 
 RATE_COUNTERS = ("messages", "samples", "queries", "publications", "errors")
 WINDOW = 1.0
 
 
 class Metrics:
-    def __init__(self, daemon: Daemon, window: float = WINDOW) -> None:
-        self.daemon = daemon
+    """Rates of ``registry``'s counters, and the Prometheus rendering of ``status()``.
+
+    ``status`` is the daemon's whole status reply (the Prometheus text is
+    rendered from it); ``publisher`` gives the publication lag and cycle.
+    """
+
+    def __init__(self, registry: Registry, publisher: Publisher, config: DaemonConfig,
+                 status: Callable[[], dict[str, Any]], window: float = WINDOW) -> None:
+        self.registry = registry
+        self.publisher = publisher
+        self.daemon_id = config.id
+        self.mode = config.mode
+        self.prefix = config.prefix
+        self.address = config.metrics
+        self.publish_interval = config.publish_interval
         self.window = window
         self.rates: dict[str, float] = {f"{k}_per_s": 0.0 for k in RATE_COUNTERS}
+        self._status = status
         self._prev: tuple[float, dict[str, int]] = (time.monotonic(), self._counts())
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.server: ThreadingHTTPServer | None = None
         self._server_thread: threading.Thread | None = None
 
-    def attach(self) -> Metrics:
-        d = self.daemon
-        d.hooks_after_start.append(lambda _d: self.start())
-        d.hooks_before_stop.append(lambda _d: self.stop())
-        d.status_extras.append(self.status)
-        return self
-
     # ------------------------------------------------------------------ rates
     def _counts(self) -> dict[str, int]:
-        c = self.daemon.counters
+        c = self.registry.counters
         return {k: int(c.get(k, 0)) for k in RATE_COUNTERS}
+
+    def reset_window(self) -> None:
+        """Start a new rate window now (the next ``tick`` measures from here)."""
+        self._prev = (time.monotonic(), self._counts())
 
     def tick(self) -> None:
         now, counts = time.monotonic(), self._counts()
@@ -61,10 +73,11 @@ class Metrics:
             self.tick()
 
     def start(self) -> None:
-        self._prev = (time.monotonic(), self._counts())
+        """The sampler thread, and the HTTP endpoint when an address is configured."""
+        self.reset_window()
         self._thread = threading.Thread(target=self._loop, name="frischd-metrics", daemon=True)
         self._thread.start()
-        addr = self.daemon.cfg.metrics
+        addr = self.address
         if addr:
             host, _, port = addr.rpartition(":")
             self.server = ThreadingHTTPServer((host.strip("[]"), int(port)),
@@ -87,31 +100,28 @@ class Metrics:
     # ----------------------------------------------------------------- values
     def publication_lag(self) -> float:
         """Seconds the stalest unpublished update has waited, or the last pass's lag."""
-        d = self.daemon
-        if d.cfg.publish_interval <= 0:
+        if self.publish_interval <= 0:
             return 0.0
         now = time.time()
-        with d._reg_lock:
-            sessions = list(d.sessions.values())
-        pending = [now - s.last_update for s in sessions
+        pending = [now - s.last_update for s in self.registry.sessions()
                    if s.version != s.published_version and s.last_update > 0]
-        return max([d.publish_lag, *pending])
+        return max([self.publisher.lag, *pending])
 
     def status(self) -> dict[str, Any]:
-        d = self.daemon
+        """The ``metrics`` part of the daemon's status reply."""
+        reg = self.registry
         return {"metrics": {
             **{k: round(v, 3) for k, v in self.rates.items()},
-            "sessions": len(d.sessions),
-            "state_bytes": d.state_bytes,
+            "sessions": len(reg),
+            "state_bytes": reg.state_bytes,
             "publication_lag_s": self.publication_lag(),
-            "publish_cycle_s": d.publish_cycle,
+            "publish_cycle_s": self.publisher.cycle,
             "window_s": self.window,
         }}
 
     def prometheus(self) -> str:
         """The Prometheus text exposition format (version 0.0.4)."""
-        d = self.daemon
-        st = d.status()
+        st = self._status()
         out: list[str] = []
 
         def metric(name: str, kind: str, help_: str, samples: list[tuple[str, float]]) -> None:
@@ -120,13 +130,14 @@ class Metrics:
             for labels, value in samples:
                 out.append(f"frisch_{name}{labels} {_num(value)}")
 
-        info = f'{{daemon="{_esc(d.cfg.id)}",mode="{d.cfg.mode}",prefix="{_esc(d.prefix)}"}}'
+        info = (f'{{daemon="{_esc(self.daemon_id)}",mode="{self.mode}",'
+                f'prefix="{_esc(self.prefix)}"}}')
         metric("info", "gauge", "Daemon identity (always 1).", [(info, 1)])
         metric("uptime_seconds", "gauge", "Seconds since the daemon started.",
                [("", st["uptime"])])
         metric("sessions", "gauge", "Sessions held by this daemon.", [("", st["sessions"])])
         metric("state_bytes", "gauge", "Estimator state of all sessions (at creation).",
-               [("", d.state_bytes)])
+               [("", self.registry.state_bytes)])
         c = st["counters"]
         for key, help_ in (("messages", "Sample messages received for owned sessions."),
                            ("samples", "Sample rows accepted."),

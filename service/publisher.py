@@ -10,79 +10,102 @@ encoded bytes become the cached reply to ``@estimate`` queries.
 
 from __future__ import annotations
 
+import threading
 import time
-from typing import TYPE_CHECKING, Any
 
 import zenoh
 
 from frisch import wire
 
 from . import logs
-
-if TYPE_CHECKING:
-    from .daemon import Daemon
+from .config import DaemonConfig
+from .registry import Registry
+from .replies import estimate_body, without_stream
 
 PUBLISH_SHARE = 0.2   # at most this fraction of wall time goes to estimate publications
 YIELD_EVERY = 0.0003  # seconds of publishing between GIL yields (query latency)
 
 
-def publish_loop(d: Daemon) -> None:
-    interval = max(d.cfg.publish_interval, 1.0 / d.cfg.limits.max_publish_rate)
-    z = d.zsession
-    wait = interval
-    cpu = 0.0
-    while not d._stop.wait(wait):
-        # budget: publication passes take at most PUBLISH_SHARE of the daemon's time.
-        # The pass's CPU time counts, not its wall time: under ingest a pass's wall
-        # time includes waiting for the GIL, and budgeting it stretched the
-        # publication period to ~0.5 s at 50k samples/s over 100 sessions.
-        wait = max(interval, cpu * (1 - PUBLISH_SHARE) / PUBLISH_SHARE)
-        with d._reg_lock:
-            sessions = list(d.sessions.values())
-        t0 = time.time()
-        c0 = time.thread_time()
-        lag = 0.0
-        last_yield = time.perf_counter()
-        for sess in sessions:
-            if sess.version == sess.published_version or d._stop.is_set():
-                continue
-            now = time.perf_counter()
-            if now - last_yield > YIELD_EVERY:
-                time.sleep(0)          # let a waiting query thread take the GIL
-                last_yield = now
-            # a kind whose estimate is expensive is published less often: its
-            # solve takes at most ~10% of the time between its publications
-            if t0 - sess.last_publish < 10 * sess.estimate_cost:
-                continue
-            sess.last_publish = t0
-            try:
-                tag = sess.tag()
-                body = d.estimate_body(sess)
-                sess.published_version = body["estimate"]["stream"]["version"]
-                if d.cfg.history:
-                    with sess.lock:
-                        sess.history.append({"time": body["time"],
-                                             "estimate": without_stream(body["estimate"])})
-                payload = zenoh.ZBytes(wire.encode(body))
-                sess.reply_cache = (tag, payload, time.monotonic())
-                z.put(d.keyexpr(sess, "estimate"), payload)
-                d.counters["publications"] += 1
-                if sess.last_update > 0:
-                    lag = max(lag, body["time"] - sess.last_update)
-            except Exception as exc:
-                d._count_error("internal")
-                logs.log("publish_failed", "error", limit_key=(sess.name,),
-                         session=sess.name, code="internal", message=repr(exc))
-        d.publish_lag = lag
-        d.publish_cycle = time.time() - t0
-        cpu = time.thread_time() - c0
+class Publisher:
+    """Publishes changed sessions of ``registry`` on ``<prefix>/<name>/@estimate``.
 
+    ``lag`` is the last pass's largest delay between an update and its
+    publication, ``cycle`` the seconds that pass took (both for metrics).
+    A ``publish_interval`` of 0 disables publications: ``start`` does nothing.
+    """
 
-def without_stream(est: dict[str, Any]) -> dict[str, Any]:
-    out = dict(est)
-    stream = out.pop("stream", None)
-    if stream:
-        out["stream_samples"] = stream.get("samples")
-    return out
+    def __init__(self, registry: Registry, config: DaemonConfig) -> None:
+        self.registry = registry
+        self.daemon_id = config.id
+        self.enabled = config.publish_interval > 0
+        self.interval = (max(config.publish_interval, 1.0 / config.limits.max_publish_rate)
+                         if self.enabled else 0.0)
+        self.keep_history = config.history > 0
+        self.lag = 0.0
+        self.cycle = 0.0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
 
+    def start(self, z: zenoh.Session) -> None:
+        if not self.enabled:
+            return
+        self._thread = threading.Thread(target=self._loop, args=(z,), name="frischd-publish",
+                                        daemon=True)
+        self._thread.start()
 
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=timeout)
+            self._thread = None
+
+    def _loop(self, z: zenoh.Session) -> None:
+        reg = self.registry
+        interval = self.interval
+        wait = interval
+        cpu = 0.0
+        stop = self._stop
+        while not stop.wait(wait):
+            # budget: publication passes take at most PUBLISH_SHARE of the daemon's time.
+            # The pass's CPU time counts, not its wall time: under ingest a pass's wall
+            # time includes waiting for the GIL, and budgeting it stretched the
+            # publication period to ~0.5 s at 50k samples/s over 100 sessions.
+            wait = max(interval, cpu * (1 - PUBLISH_SHARE) / PUBLISH_SHARE)
+            sessions = reg.sessions()
+            t0 = time.time()
+            c0 = time.thread_time()
+            lag = 0.0
+            last_yield = time.perf_counter()
+            for sess in sessions:
+                if sess.version == sess.published_version or stop.is_set():
+                    continue
+                now = time.perf_counter()
+                if now - last_yield > YIELD_EVERY:
+                    time.sleep(0)          # let a waiting query thread take the GIL
+                    last_yield = now
+                # a kind whose estimate is expensive is published less often: its
+                # solve takes at most ~10% of the time between its publications
+                if t0 - sess.last_publish < 10 * sess.estimate_cost:
+                    continue
+                sess.last_publish = t0
+                try:
+                    tag = sess.tag()
+                    body = estimate_body(sess, self.daemon_id)
+                    sess.published_version = body["estimate"]["stream"]["version"]
+                    if self.keep_history:
+                        with sess.lock:
+                            sess.history.append({"time": body["time"],
+                                                 "estimate": without_stream(body["estimate"])})
+                    payload = zenoh.ZBytes(wire.encode(body))
+                    sess.reply_cache = (tag, payload, time.monotonic())
+                    z.put(reg.keyexpr(sess, "estimate"), payload)
+                    reg.counters["publications"] += 1
+                    if sess.last_update > 0:
+                        lag = max(lag, body["time"] - sess.last_update)
+                except Exception as exc:
+                    reg.count_error("internal")
+                    logs.log("publish_failed", "error", limit_key=(sess.name,),
+                             session=sess.name, code="internal", message=repr(exc))
+            self.lag = lag
+            self.cycle = time.time() - t0
+            cpu = time.thread_time() - c0

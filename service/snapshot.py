@@ -32,11 +32,12 @@ from typing import TYPE_CHECKING, Any
 from frisch import estimators, wire
 
 from . import logs
+from .config import DaemonConfig
+from .registry import Registry
 
 if TYPE_CHECKING:
     import zenoh
 
-    from .daemon import Daemon
     from .session import Session
 
 HEADER = b"FRISCHSNAP\n"
@@ -146,12 +147,20 @@ def write_atomic(path: str, data: bytes) -> None:
 
 # --------------------------------------------------------------- snapshotter
 class Snapshotter:
-    """Restores on start, writes periodically, on request and after stop."""
+    """Snapshots of ``registry`` in the file ``config.snapshot``.
 
-    def __init__(self, daemon: Daemon, path: str, interval: float) -> None:
-        self.daemon = daemon
-        self.path = path
-        self.interval = interval
+    The daemon calls :meth:`restore` before zenoh opens, :meth:`start` (the
+    ``@daemon/<id>/snapshot`` queryable and the periodic timer) once it
+    serves, :meth:`stop` first when it stops, and :meth:`write` ("stop") last.
+    """
+
+    def __init__(self, registry: Registry, config: DaemonConfig) -> None:
+        self.registry = registry
+        self.path = config.snapshot
+        self.interval = config.snapshot_interval
+        self.daemon_id = config.id
+        self.prefix = config.prefix
+        self.owns = list(config.owns)
         self.carried: list[dict[str, Any]] = []
         self.count = 0
         self.failures = 0
@@ -162,15 +171,6 @@ class Snapshotter:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._queryable: zenoh.Queryable | None = None
-
-    def attach(self) -> Snapshotter:
-        d = self.daemon
-        d.hooks_before_start.append(lambda _d: self.restore())
-        d.hooks_after_start.append(lambda _d: self._start())
-        d.hooks_before_stop.append(lambda _d: self._halt())
-        d.hooks_after_stop.append(lambda _d: self.write("stop"))
-        d.status_extras.append(self.status)
-        return self
 
     # ---------------------------------------------------------------- restore
     def restore(self) -> dict[str, Any]:
@@ -186,7 +186,7 @@ class Snapshotter:
             logs.log("snapshot_none", path=self.path)
             return self.restored
         doc = read_snapshot(self.path)
-        d = self.daemon
+        reg = self.registry
         restored = 0
         carried: list[dict[str, Any]] = []
         # records carried by an earlier daemon get another chance here
@@ -195,15 +195,15 @@ class Snapshotter:
             why = None
             if not isinstance(name, str):
                 why = "bad_record"
-            elif not d.owns(name):
+            elif not reg.owns(name):
                 why = "not_owned"
-            elif name in d.sessions:
+            elif name in reg:
                 why = "duplicate"
             else:
                 try:
                     state = record_state(rec)
                     est = estimators.from_state(state)
-                    sess = d.insert_session(name, est)
+                    sess = reg.insert(name, est)
                     apply_record(sess, rec)
                     restored += 1
                 except Exception as exc:
@@ -226,16 +226,13 @@ class Snapshotter:
         """Snapshot every session now; returns ``{path, sessions, bytes, seconds, time}``."""
         with self._write_lock:
             t0 = time.perf_counter()
-            d = self.daemon
             try:
-                with d._reg_lock:
-                    sessions = list(d.sessions.values())
-                records = [session_record(s) for s in sessions]
+                records = [session_record(s) for s in self.registry.sessions()]
                 live = {r["name"] for r in records}
                 # a session created since under a carried name replaces the old record
                 self.carried = [r for r in self.carried if r.get("name") not in live]
-                doc = {"magic": MAGIC, "format": FORMAT, "daemon": d.cfg.id,
-                       "prefix": d.prefix, "owns": list(d.cfg.owns), "time": time.time(),
+                doc = {"magic": MAGIC, "format": FORMAT, "daemon": self.daemon_id,
+                       "prefix": self.prefix, "owns": list(self.owns), "time": time.time(),
                        "sessions": records, "carried": self.carried}
                 data = encode_file(doc)
                 write_atomic(self.path, data)
@@ -255,17 +252,17 @@ class Snapshotter:
             return self.last
 
     # ----------------------------------------------------------------- thread
-    def _start(self) -> None:
-        d = self.daemon
-        if d.zsession is not None:
-            self._queryable = d.zsession.declare_queryable(
-                wire.daemon_key(d.prefix, d.cfg.id, "snapshot"), self._on_query)
+    def start(self, z: zenoh.Session) -> None:
+        """The ``@daemon/<id>/snapshot`` queryable on ``z``, and the periodic timer."""
+        self._queryable = z.declare_queryable(
+            wire.daemon_key(self.prefix, self.daemon_id, "snapshot"), self.on_query)
         if self.interval > 0:
             self._thread = threading.Thread(target=self._loop, name="frischd-snapshot",
                                             daemon=True)
             self._thread.start()
 
-    def _halt(self) -> None:
+    def stop(self) -> None:
+        """End the timer (a write in progress finishes) and the queryable."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=30.0)
@@ -283,17 +280,17 @@ class Snapshotter:
             except Exception:
                 pass        # counted and logged; try again next period
 
-    def _on_query(self, query: zenoh.Query) -> None:
-        d = self.daemon
+    def on_query(self, query: zenoh.Query) -> None:
         with query:
             try:
                 info = self.write("request")
-                query.reply(wire.daemon_key(d.prefix, d.cfg.id, "snapshot"),
-                            wire.encode({"v": wire.VERSION, "daemon": d.cfg.id, **info}))
+                query.reply(wire.daemon_key(self.prefix, self.daemon_id, "snapshot"),
+                            wire.encode({"v": wire.VERSION, "daemon": self.daemon_id, **info}))
             except Exception as exc:
                 query.reply_err(wire.encode_error("snapshot_failed", repr(exc)))
 
     def status(self) -> dict[str, Any]:
+        """The ``snapshot`` part of the daemon's status reply."""
         last_time = self.last.get("time")
         return {"snapshot": {
             "path": self.path, "interval": self.interval, "count": self.count,

@@ -4,16 +4,7 @@ Both ``service`` and ``clients`` import this package; neither imports the other.
 Documented in the README ("Key space", "Wire format").
 """
 
-from .codec import (
-    VERSION,
-    WireError,
-    decode,
-    decode_error,
-    decode_samples,
-    encode,
-    encode_error,
-    encode_samples,
-)
+from .codec import VERSION, WireError, decode, decode_error, encode, encode_error
 from .keys import (
     CHANNELS,
     DEFAULT_PREFIX,
@@ -22,10 +13,12 @@ from .keys import (
     daemon_key,
     split_channel_key,
 )
+from .samples import Samples, decode_samples, encode_samples, parse_samples
 
 __all__ = [
     "CHANNELS",
     "DEFAULT_PREFIX",
+    "Samples",
     "VERSION",
     "WireError",
     "channel_key",
@@ -37,5 +30,6 @@ __all__ = [
     "encode",
     "encode_error",
     "encode_samples",
+    "parse_samples",
     "split_channel_key",
 ]

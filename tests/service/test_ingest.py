@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from frisch import estimators, wire
-from frisch.service.config import DaemonConfig
-from frisch.service.daemon import Daemon
+from frisch.service import Daemon, DaemonConfig
 from tests.compare import assert_close
 from tests.e2e_support import running_daemon
 
@@ -15,7 +14,7 @@ KEY = "frisch/g/x/@samples"
 
 def _daemon() -> Daemon:
     d = Daemon(DaemonConfig(listen=[], id="ingest-test"))
-    d.add_session("g/x", "bbrf", {"n": 3, "m": 20})
+    d.registry.add("g/x", "bbrf", {"n": 3, "m": 20})
     return d
 
 
@@ -37,11 +36,11 @@ def test_grouped_messages_equal_one_update_and_a_bad_one_is_isolated():
     batch.append((KEY, b"\x92\x01"))                                            # not a map
     batch.append(("frisch/g/nobody/@samples", wire.encode_samples(rows[:3])))
     d.ingest.process(batch)
-    sess = d.sessions["g/x"]
+    sess = d.registry.get("g/x")
     st = sess.stream
     assert st["samples"] == 390 and st["rejected"] == 12
     assert sess.errors == {"non_finite": 1, "bad_width": 1, "bad_payload": 1}
-    assert d.error_codes["unknown_session"] == 1
+    assert d.registry.error_codes["unknown_session"] == 1
     assert sess.publishers["p"] == 402
     ref = estimators.create("bbrf", n=3, m=20)
     ref.update(np.vstack([rows[:170], rows[180:]]))
@@ -53,11 +52,12 @@ def test_replays_and_overlaps_inside_one_group():
     rows = _rows(100, 2)
     msgs = [(0, 40), (20, 60), (20, 60), (70, 100)]    # overlap, full replay, gap of 10
     d.ingest.process([(KEY, wire.encode_samples(rows[a:b], pub="q", seq=a)) for a, b in msgs])
-    st = d.sessions["g/x"].stream
+    sess = d.registry.get("g/x")
+    st = sess.stream
     assert (st["samples"], st["duplicates"], st["missing"]) == (90, 60, 10)
     ref = estimators.create("bbrf", n=3, m=20)
     ref.update(np.vstack([rows[:60], rows[70:]]))
-    assert_close(d.sessions["g/x"].estimator.estimate(), ref.estimate())
+    assert_close(sess.estimator.estimate(), ref.estimate())
 
 
 def test_backpressure_bounds_the_queue_and_loses_nothing(tmp_path):

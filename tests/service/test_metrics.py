@@ -13,10 +13,7 @@ import numpy as np
 import pytest
 
 from frisch import estimators, wire
-from frisch.service import logs
-from frisch.service.config import DaemonConfig
-from frisch.service.daemon import Daemon
-from frisch.service.metrics import Metrics
+from frisch.service import Daemon, DaemonConfig, logs
 from tests.e2e_support import connect_client, endpoint, free_port
 
 KIND = "noisy-ar"
@@ -44,11 +41,11 @@ def parse_prometheus(text: str) -> dict[str, float]:
 
 def test_rates_are_counter_deltas(monkeypatch) -> None:
     d = Daemon(DaemonConfig(id="m-unit", listen=[]))
-    m = Metrics(d)
+    m = d.metrics
     clock = [100.0]
     monkeypatch.setattr("frisch.service.metrics.time.monotonic", lambda: clock[0])
-    m._prev = (100.0, m._counts())
-    d.counters.update(samples=5000, messages=50, queries=7, errors=2)
+    m.reset_window()
+    d.registry.counters.update(samples=5000, messages=50, queries=7, errors=2)
     clock[0] = 102.0
     m.tick()
     assert m.rates == {"messages_per_s": 25.0, "samples_per_s": 2500.0, "queries_per_s": 3.5,
@@ -60,12 +57,12 @@ def test_rates_are_counter_deltas(monkeypatch) -> None:
 
 def test_publication_lag_counts_unpublished_updates() -> None:
     d = Daemon(DaemonConfig(id="m-lag", listen=[]))
-    sess = d.add_session("a", KIND, {"n": 2})
+    sess = d.registry.add("a", KIND, {"n": 2})
     assert d.metrics.publication_lag() == 0.0
     sess.version, sess.published_version, sess.last_update = 3, 2, time.time() - 2.0
     assert 2.0 <= d.metrics.publication_lag() < 60.0
     sess.published_version = 3
-    d.publish_lag = 0.25
+    d.publisher.lag = 0.25
     assert d.metrics.publication_lag() == 0.25
 
 
@@ -73,8 +70,7 @@ def test_status_and_prometheus_endpoint(tmp_path) -> None:
     ep, mport = endpoint(free_port()), free_port()
     buf = io.StringIO()
     with contextlib.ExitStack() as stack:
-        stack.callback(setattr, logs, "_stream", logs._stream)
-        logs._stream = buf
+        stack.callback(logs.set_stream, logs.set_stream(buf))
         d = Daemon(DaemonConfig(id="m-e2e", listen=[ep], metrics=f"127.0.0.1:{mport}",
                                 snapshot=str(tmp_path / "m.snapshot"), snapshot_interval=0,
                                 publish_interval=0.02)).start()
@@ -88,14 +84,14 @@ def test_status_and_prometheus_endpoint(tmp_path) -> None:
         c.z.put(wire.channel_key("frisch", "m/b", "samples"), wire.encode_samples(np.ones((2, 3))))
         c.z.put(wire.channel_key("frisch", "m/b", "samples"), b"\xc1")
         deadline = time.monotonic() + 10
-        while d.counters["errors"] < 2:
+        while d.registry.counters["errors"] < 2:
             assert time.monotonic() < deadline
             time.sleep(0.01)
         c.request(wire.daemon_key("frisch", "m-e2e", "snapshot"))
         d.metrics.tick()
         st = c.status()[0]
         m = st["metrics"]
-        assert m["sessions"] == 2 and m["state_bytes"] == d.state_bytes > 0
+        assert m["sessions"] == 2 and m["state_bytes"] == d.registry.state_bytes > 0
         assert set(m) >= {"samples_per_s", "queries_per_s", "messages_per_s", "errors_per_s",
                           "publication_lag_s", "publish_cycle_s"}
         assert m["publication_lag_s"] >= 0.0
@@ -107,8 +103,8 @@ def test_status_and_prometheus_endpoint(tmp_path) -> None:
             values = parse_prometheus(resp.read().decode())
         assert values['frisch_info{daemon="m-e2e",mode="peer",prefix="frisch"}'] == 1
         assert values["frisch_sessions"] == 2
-        assert values["frisch_samples_total"] == d.counters["samples"] == 600
-        assert values["frisch_messages_total"] == d.counters["messages"] == 8
+        assert values["frisch_samples_total"] == d.registry.counters["samples"] == 600
+        assert values["frisch_messages_total"] == d.registry.counters["messages"] == 8
         assert values['frisch_errors_by_code_total{code="bad_width"}'] == 1
         assert values['frisch_errors_by_code_total{code="bad_payload"}'] == 1
         assert values["frisch_errors_total"] == 2

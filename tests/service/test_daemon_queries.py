@@ -5,15 +5,16 @@ from __future__ import annotations
 import numpy as np
 
 from frisch import estimators, wire
-from frisch.service import daemon as daemon_mod
-from frisch.service.config import DaemonConfig
-from frisch.service.daemon import Daemon
+from frisch.service import Daemon, DaemonConfig, Limits, Registry
+from frisch.service.replies import estimate_payload
+
+NAMES = ("plant/a/x", "plant/a/y", "plant/b/x", "other/z")
 
 
 def _daemon() -> Daemon:
     d = Daemon(DaemonConfig(listen=[], id="query-test"))
-    for name in ("plant/a/x", "plant/a/y", "plant/b/x", "other/z"):
-        d.add_session(name, "bbrf", {"n": 3, "m": 20})
+    for name in NAMES:
+        d.registry.add(name, "bbrf", {"n": 3, "m": 20})
     return d
 
 
@@ -22,42 +23,42 @@ def _names(sessions) -> list[str]:
 
 
 def test_wildcard_matches_follow_creates_and_deletes():
-    d = _daemon()
+    d = _daemon().registry
     key = "frisch/plant/**/@estimate"
     assert _names(d.matching(key, "estimate")) == ["plant/a/x", "plant/a/y", "plant/b/x"]
     assert _names(d.matching("frisch/*/a/*/@estimate", "estimate")) == ["plant/a/x", "plant/a/y"]
     assert _names(d.matching("frisch/**/@estimate", "estimate")) == [
         "other/z", "plant/a/x", "plant/a/y", "plant/b/x"]
     # the same key again is answered from the cache, and the cache follows the registry
-    d.add_session("plant/c", "bbrf", {"n": 3, "m": 20})
+    d.add("plant/c", "bbrf", {"n": 3, "m": 20})
     assert "plant/c" in _names(d.matching(key, "estimate"))
     assert len(d.matching("frisch/**/@estimate", "estimate")) == 5
-    d.remove_session("plant/a/x")
+    d.remove("plant/a/x")
     assert _names(d.matching(key, "estimate")) == ["plant/a/y", "plant/b/x", "plant/c"]
     assert _names(d.matching("frisch/*/a/*/@estimate", "estimate")) == ["plant/a/y"]
     # another channel on the same key expression is its own entry
     assert d.matching(key, "stats") is not d.matching(key, "estimate")
 
 
-def test_match_cache_is_bounded(monkeypatch):
-    monkeypatch.setattr(daemon_mod, "MATCH_CACHE_SIZE", 8)
-    d = _daemon()
+def test_match_cache_is_bounded():
+    d = Registry("frisch", ["**"], Limits(), match_cache_size=8)
+    for name in NAMES:
+        d.add(name, "bbrf", {"n": 3, "m": 20})
     for i in range(50):
         d.matching(f"frisch/plant/*/k{i}/**/@estimate", "estimate")
-        assert len(d._match_cache) <= 8
+        assert 1 <= d.cached_matches <= 8
     assert _names(d.matching("frisch/plant/a/*/@estimate", "estimate")) == [
         "plant/a/x", "plant/a/y"]
 
 
 def test_cached_reply_is_rebuilt_when_the_session_changes():
-    d = _daemon()
-    sess = d.sessions["plant/a/x"]
-    first = d.estimate_payload(sess)
-    assert d.estimate_payload(sess) is first                     # quiet session: same bytes
+    sess = _daemon().registry.get("plant/a/x")
+    first = estimate_payload(sess, "query-test")
+    assert estimate_payload(sess, "query-test") is first          # quiet session: same bytes
     rows = estimators.get("bbrf").simulate({"n": 3, "m": 20}, 40, np.random.default_rng(3))
     accepted, err = sess.ingest(rows, "p", 0)
     assert (accepted, err) == (40, None)
-    second = d.estimate_payload(sess)
+    second = estimate_payload(sess, "query-test")
     assert second is not first
     body = wire.decode(second.to_bytes())
     assert body["name"] == "plant/a/x"
@@ -92,31 +93,31 @@ class _Query:
 
 def _feed(d: Daemon, name: str, n: int, seq: int) -> None:
     rows = estimators.get("bbrf").simulate({"n": 3, "m": 20}, n, np.random.default_rng(seq))
-    assert d.sessions[name].ingest(rows, "p", seq) == (n, None)
+    assert d.registry.get(name).ingest(rows, "p", seq) == (n, None)
 
 
 def test_max_age_serves_a_recent_cached_estimate_and_says_what_it_covers():
     d = _daemon()
     _feed(d, "plant/a/x", 40, 0)
     q = _Query("frisch/plant/a/x/@estimate")
-    d._on_estimate(q)
+    d.queries.on_estimate(q)
     assert q.replies[0][1]["estimate"]["samples"] == 40
     _feed(d, "plant/a/x", 40, 40)
     # exact (the default): the new samples are in the reply
     q = _Query("frisch/plant/a/x/@estimate")
-    d._on_estimate(q)
+    d.queries.on_estimate(q)
     assert q.replies[0][1]["estimate"]["samples"] == 80
     _feed(d, "plant/a/x", 20, 80)
     # max_age: the reply built a moment ago is good enough, and it says it covers 80 rows
     q = _Query("frisch/plant/a/x/@estimate", "max_age=60")
-    d._on_estimate(q)
+    d.queries.on_estimate(q)
     assert q.replies[0][1]["estimate"]["samples"] == 80
     # an old cache is not: rebuilt
-    sess = d.sessions["plant/a/x"]
+    sess = d.registry.get("plant/a/x")
     tag, payload, built = sess.reply_cache
     sess.reply_cache = (tag, payload, built - 120.0)
     q = _Query("frisch/plant/a/x/@estimate", "max_age=60")
-    d._on_estimate(q)
+    d.queries.on_estimate(q)
     assert q.replies[0][1]["estimate"]["samples"] == 100
 
 
@@ -124,7 +125,7 @@ def test_bad_max_age_is_a_clear_error():
     d = _daemon()
     for bad in ("abc", "-1", "nan", "1e9"):
         q = _Query("frisch/plant/**/@estimate", f"max_age={bad}")
-        d._on_estimate(q)
+        d.queries.on_estimate(q)
         assert q.replies == []
         assert [e["code"] for e in q.errors] == ["bad_parameter"], bad
         assert "max_age" in q.errors[0]["message"]

@@ -23,8 +23,7 @@ from hypothesis import strategies as st
 
 from frisch import estimators, wire
 from frisch.clients.client import Client, FrischError
-from frisch.service.config import DaemonConfig, Limits
-from frisch.service.daemon import Daemon, DaemonError
+from frisch.service import DaemonError, Limits, Registry
 from tests.e2e_support import running_daemon
 
 KIND = "noisy-ar"
@@ -304,10 +303,9 @@ def test_decode_samples_never_crashes(payload: bytes) -> None:
     assert seq is None or (isinstance(seq, int) and seq >= 0)
 
 
-_daemon = Daemon(DaemonConfig(id="fuzz-unit", listen=[],
-                              limits=Limits(max_sessions=1000, max_order=16)))
-_daemon.add_session("keep/me", KIND, {"n": 2})
-_KEEP = _daemon.sessions["keep/me"].estimator.state()
+_registry = Registry("frisch", ["**"], Limits(max_sessions=1000, max_order=16))
+_registry.add("keep/me", KIND, {"n": 2})
+_KEEP = _registry.get("keep/me").estimator.state()
 
 
 @settings(max_examples=150, deadline=None)
@@ -315,14 +313,14 @@ _KEEP = _daemon.sessions["keep/me"].estimator.state()
        st.one_of(st.dictionaries(st.sampled_from(["n", "q", "na", "nb", "l", "m", "x"]),
                                  _values, max_size=4), _values))
 def test_random_configs_are_created_or_refused_cleanly(kind: str, config: Any) -> None:
-    n_before = len(_daemon.sessions)
+    n_before = len(_registry)
     try:
-        sess = _daemon.add_session("prop/x", kind, config)
+        sess = _registry.add("prop/x", kind, config)
     except DaemonError as exc:
         assert exc.code in {"invalid_config", "unknown_kind", "limit_exceeded"}, exc.code
-        assert len(_daemon.sessions) == n_before
+        assert len(_registry) == n_before
     else:
         assert sess.estimator.width >= 1
-        _daemon.remove_session("prop/x")
-    kept = _daemon.sessions["keep/me"].estimator.state()
+        _registry.remove("prop/x")
+    kept = _registry.get("keep/me").estimator.state()
     assert wire.encode(kept) == wire.encode(_KEEP)

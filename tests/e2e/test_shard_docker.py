@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import re
-from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -20,8 +19,9 @@ import zenoh
 from frisch.clients.cli import build_parser as frisch_parser
 from frisch.service.main import build_parser as frischd_parser
 from frisch.service.main import config_from_args
+from tests.e2e_support import ROOT
 
-DOCKER = Path(__file__).resolve().parent.parent / "docker"
+DOCKER = ROOT / "docker"
 
 
 # ------------------------------------------------------------ tiny YAML subset

@@ -19,8 +19,8 @@ import zenoh
 from frisch import estimators, wire
 from frisch.clients.client import FrischError
 from frisch.service import snapshot
+from tests.e2e.test_shard_docker import compose
 from tests.e2e_support import DaemonProcess, connect_client, endpoint, free_port
-from tests.test_shard_docker import compose
 
 KIND = "noisy-ar"
 

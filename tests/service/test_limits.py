@@ -1,6 +1,6 @@
 """Limits: every one is a clear error code, never an out-of-memory.
 
-Registry limits are checked on a ``Daemon`` object directly (no zenoh needed);
+Registry limits are checked on a ``Registry`` object directly (no zenoh needed);
 the wire limits (rows per message, payload size, publication rate) through an
 in-process daemon on a loopback port and a real client.
 """
@@ -19,16 +19,15 @@ import zenoh
 
 from frisch import estimators, wire
 from frisch.clients.client import FrischError
-from frisch.service.config import DaemonConfig, Limits
-from frisch.service.daemon import Daemon, DaemonError
+from frisch.service import Daemon, DaemonConfig, DaemonError, Limits, Registry
 from frisch.service.main import build_parser, config_from_args
 from tests.e2e_support import connect_client, endpoint, free_port
 
 KIND = "noisy-ar"
 
 
-def make_daemon(**limits: float) -> Daemon:
-    return Daemon(DaemonConfig(id="limits-unit", listen=[], limits=Limits(**limits)))
+def make_registry(**limits: float) -> Registry:
+    return Registry("frisch", ["**"], Limits(**limits))
 
 
 @contextlib.contextmanager
@@ -87,14 +86,14 @@ def test_zenoh_drops_giant_messages_before_python() -> None:
 
 # ---------------------------------------------------------------- registry
 def test_registry_limits_are_errors_and_leave_nothing_behind() -> None:
-    d = make_daemon(max_sessions=3, max_order=8, max_width=16, max_window=1000,
+    d = make_registry(max_sessions=3, max_order=8, max_width=16, max_window=1000,
                     max_config_int=5000, max_window_cells=2000)
     for i in range(3):
-        d.add_session(f"s/{i}", KIND, {"n": 2})
-    assert code_of(d.add_session, "s/3", KIND, {"n": 2}) == "limit_exceeded"
-    d.remove_session("s/0")
-    d.add_session("s/3", KIND, {"n": 2})                  # room again after a delete
-    d.remove_session("s/3")
+        d.add(f"s/{i}", KIND, {"n": 2})
+    assert code_of(d.add, "s/3", KIND, {"n": 2}) == "limit_exceeded"
+    d.remove("s/0")
+    d.add("s/3", KIND, {"n": 2})                  # room again after a delete
+    d.remove("s/3")
     cases = [
         ({"n": 2, "q": 9}, "q=9 exceeds max_order"),
         ({"na": 9}, "na=9 exceeds max_order"),
@@ -107,7 +106,7 @@ def test_registry_limits_are_errors_and_leave_nothing_behind() -> None:
     ]
     for config, message in cases:
         with pytest.raises(DaemonError) as info:
-            d.add_session("s/x", KIND, config)
+            d.add("s/x", KIND, config)
         assert info.value.code == "limit_exceeded"
         assert message in info.value.message
     deep: dict = {}
@@ -115,32 +114,32 @@ def test_registry_limits_are_errors_and_leave_nothing_behind() -> None:
     for _ in range(12):
         cur["a"] = {}
         cur = cur["a"]
-    assert code_of(d.add_session, "s/x", KIND, {"nested": deep}) == "invalid_config"
-    assert code_of(d.add_session, "s/x", KIND, "not a map") == "invalid_config"
-    assert code_of(d.add_session, "s/x", KIND, {"n": -1}) == "invalid_config"
-    assert code_of(d.add_session, "s/x", "no-such-kind", {}) == "unknown_kind"
-    assert code_of(d.add_session, "bad name", KIND, {}) == "bad_name"
-    assert sorted(d.sessions) == ["s/1", "s/2"]
+    assert code_of(d.add, "s/x", KIND, {"nested": deep}) == "invalid_config"
+    assert code_of(d.add, "s/x", KIND, "not a map") == "invalid_config"
+    assert code_of(d.add, "s/x", KIND, {"n": -1}) == "invalid_config"
+    assert code_of(d.add, "s/x", "no-such-kind", {}) == "unknown_kind"
+    assert code_of(d.add, "bad name", KIND, {}) == "bad_name"
+    assert sorted(d.names()) == ["s/1", "s/2"]
     assert d.counters["creates"] - d.counters["deletes"] == 2
 
 
 def test_state_size_limits() -> None:
     size = estimators.create(KIND, n=2).state_nbytes()   # the kind's arrays
     assert size > 100
-    d = make_daemon(max_state_bytes=size - 1)
+    d = make_registry(max_state_bytes=size - 1)
     with pytest.raises(DaemonError, match="max_state_bytes") as info:
-        d.add_session("big", KIND, {"n": 2})
+        d.add("big", KIND, {"n": 2})
     assert info.value.code == "limit_exceeded"
-    d = make_daemon(max_total_state_bytes=2 * size + size // 2)
-    d.add_session("a", KIND, {"n": 2})
-    d.add_session("b", KIND, {"n": 2})
+    d = make_registry(max_total_state_bytes=2 * size + size // 2)
+    d.add("a", KIND, {"n": 2})
+    d.add("b", KIND, {"n": 2})
     assert d.state_bytes == 2 * size
     with pytest.raises(DaemonError, match="max_total_state_bytes"):
-        d.add_session("c", KIND, {"n": 2})
-    d.remove_session("a")
+        d.add("c", KIND, {"n": 2})
+    d.remove("a")
     assert d.state_bytes == size
-    d.add_session("c", KIND, {"n": 2})
-    assert sorted(d.sessions) == ["b", "c"]
+    d.add("c", KIND, {"n": 2})
+    assert sorted(d.names()) == ["b", "c"]
 
 
 # -------------------------------------------------------------------- wire
@@ -148,7 +147,8 @@ def wait_errors(d: Daemon, base: dict[str, int], total: int,
                 timeout: float = 10.0) -> dict[str, int]:
     """Error codes counted since ``base``, once there are ``total`` of them."""
     def delta() -> dict[str, int]:
-        return {k: v - base.get(k, 0) for k, v in d.error_codes.items() if v != base.get(k, 0)}
+        codes = d.registry.error_codes
+        return {k: v - base.get(k, 0) for k, v in codes.items() if v != base.get(k, 0)}
 
     deadline = time.monotonic() + timeout
     while sum(delta().values()) < total and time.monotonic() < deadline:
@@ -169,7 +169,7 @@ def test_wire_limits_rows_payload_and_publication_rate() -> None:
         c.feed("w/a", rows[:40], batch=40)                       # under the limit: fine
         pub = c.z.declare_publisher(wire.channel_key("frisch", "w/a", "samples"),
                                     congestion_control=zenoh.CongestionControl.BLOCK)
-        base = dict(d.error_codes)
+        base = dict(d.registry.error_codes)
         pub.put(wire.encode_samples(rows[:51], pub="p", seq=0))   # 51 rows > 50
         codes = wait_errors(d, base, 1)
         assert codes == {"too_many_rows": 1}
@@ -185,7 +185,7 @@ def test_wire_limits_rows_payload_and_publication_rate() -> None:
         pub.put(b"\x00" * (4096 + 65536 + 10_000))
         pub.put(wire.encode_samples(rows[:51], pub="p", seq=0))
         deadline = time.monotonic() + 10
-        while d.error_codes.get("too_many_rows", 0) - base.get("too_many_rows", 0) < 2:
+        while d.registry.error_codes.get("too_many_rows", 0) - base.get("too_many_rows", 0) < 2:
             assert time.monotonic() < deadline
             time.sleep(0.01)
         codes = wait_errors(d, base, 3)

@@ -22,9 +22,7 @@ import pytest
 import zenoh
 
 from frisch import estimators, wire
-from frisch.service import snapshot
-from frisch.service.config import DaemonConfig
-from frisch.service.daemon import Daemon
+from frisch.service import Daemon, DaemonConfig, snapshot
 from frisch.service.main import main as frischd_main
 from tests.e2e_support import DaemonProcess, connect_client, endpoint, free_port
 
@@ -75,7 +73,7 @@ def test_write_restore_round_trip_is_exact(tmp_path) -> None:
     d = offline_daemon(path)
     rows = simulate(400, 1)
     for i, name in enumerate(("plant-a/x", "plant-a/y", "plant-b/z")):
-        sess = d.add_session(name, KIND, CFG)
+        sess = d.registry.add(name, KIND, CFG)
         for b in batches(rows[: 100 * (i + 1)]):
             assert sess.ingest(b, "pub-1", sess.publishers.get("pub-1", 0))[1] is None
         sess.ingest(rows[:5], "pub-2", 10)          # 10 rows missing for pub-2
@@ -88,8 +86,8 @@ def test_write_restore_round_trip_is_exact(tmp_path) -> None:
     d2 = offline_daemon(path)
     restored = d2.snapshots.restore()
     assert restored["sessions"] == 3 and restored["carried"] == 0
-    for name, s1 in d.sessions.items():
-        s2 = d2.sessions[name]
+    for s1 in d.registry:
+        s2 = d2.registry.get(s1.name)
         assert same_state(s1.estimator.state(), s2.estimator.state())
         assert s1.estimator.estimate() == s2.estimator.estimate()
         assert s2.stream == s1.stream and s2.stream["missing"] == 10
@@ -98,7 +96,7 @@ def test_write_restore_round_trip_is_exact(tmp_path) -> None:
         assert s2.version == s1.version and s2.created == s1.created
         assert s2.published_version != s2.version          # republished once
     # the restored sessions keep counting where they were
-    s2 = d2.sessions["plant-a/x"]
+    s2 = d2.registry.get("plant-a/x")
     pos = s2.publishers["pub-1"]
     s2.ingest(rows[:7], "pub-1", pos + 20)
     assert s2.stream["missing"] == 10 + 20
@@ -109,17 +107,17 @@ def test_records_not_restorable_are_carried_not_lost(tmp_path) -> None:
     path = tmp_path / "s.snapshot"
     d = offline_daemon(path)
     for name in ("plant-a/x", "plant-b/y"):
-        d.add_session(name, KIND, CFG).ingest(simulate(60, 2), "p", 0)
+        d.registry.add(name, KIND, CFG).ingest(simulate(60, 2), "p", 0)
     d.snapshots.write()
     shard = offline_daemon(path, owns=["plant-a/**"])
     assert shard.snapshots.restore() == {**shard.snapshots.restored, "sessions": 1, "carried": 1}
-    assert list(shard.sessions) == ["plant-a/x"]
+    assert shard.registry.names() == ["plant-a/x"]
     shard.snapshots.write()                               # the carried record goes along
     full = offline_daemon(path)
     full.snapshots.restore()
-    assert sorted(full.sessions) == ["plant-a/x", "plant-b/y"]
-    assert same_state(full.sessions["plant-b/y"].estimator.state(),
-                      d.sessions["plant-b/y"].estimator.state())
+    assert sorted(full.registry.names()) == ["plant-a/x", "plant-b/y"]
+    assert same_state(full.registry.get("plant-b/y").estimator.state(),
+                      d.registry.get("plant-b/y").estimator.state())
 
 
 def test_state_of_another_layout_is_carried_not_restored(tmp_path, monkeypatch) -> None:
@@ -127,25 +125,25 @@ def test_state_of_another_layout_is_carried_not_restored(tmp_path, monkeypatch) 
     keeps the record, and a build that reads it restores it later."""
     path = tmp_path / "s.snapshot"
     d = offline_daemon(path)
-    d.add_session("plant-a/x", KIND, CFG).ingest(simulate(60, 2), "p", 0)
+    d.registry.add("plant-a/x", KIND, CFG).ingest(simulate(60, 2), "p", 0)
     d.snapshots.write()
     cls = estimators.get(KIND)
     monkeypatch.setattr(cls, "state_version", cls.state_version + 1)
     newer = offline_daemon(path)
     assert newer.snapshots.restore()["carried"] == 1
-    assert newer.sessions == {}
+    assert len(newer.registry) == 0
     newer.snapshots.write()                               # the record goes along
     monkeypatch.undo()
     again = offline_daemon(path)
     assert again.snapshots.restore()["sessions"] == 1
-    assert same_state(again.sessions["plant-a/x"].estimator.state(),
-                      d.sessions["plant-a/x"].estimator.state())
+    assert same_state(again.registry.get("plant-a/x").estimator.state(),
+                      d.registry.get("plant-a/x").estimator.state())
 
 
 def test_unreadable_snapshot_refuses_to_start(tmp_path, capsys) -> None:
     path = tmp_path / "s.snapshot"
     d = offline_daemon(path)
-    d.add_session("a", KIND, CFG)
+    d.registry.add("a", KIND, CFG)
     d.snapshots.write()
     good = path.read_bytes()
     for bad, message in ((good[:-3], "truncated"), (good[:12], "truncated snapshot header"),
@@ -169,10 +167,10 @@ def test_unreadable_snapshot_refuses_to_start(tmp_path, capsys) -> None:
 def test_failed_write_keeps_the_previous_snapshot(tmp_path, monkeypatch) -> None:
     path = tmp_path / "s.snapshot"
     d = offline_daemon(path)
-    d.add_session("a", KIND, CFG).ingest(simulate(50, 3), "p", 0)
+    d.registry.add("a", KIND, CFG).ingest(simulate(50, 3), "p", 0)
     d.snapshots.write()
     before = path.read_bytes()
-    d.sessions["a"].ingest(simulate(50, 4), "p", 50)
+    d.registry.get("a").ingest(simulate(50, 4), "p", 50)
 
     def boom(src, dst):
         raise OSError("disk full")

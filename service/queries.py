@@ -1,0 +1,277 @@
+"""The daemon's queryables: one ``**`` queryable per channel serves every session.
+
+``@estimate`` replies once per matching session from cached bytes (query
+parameters ``history=N``: the last N published estimates, and ``max_age=S``:
+a reply built up to S seconds ago is acceptable, separated by ``;``).
+``@create``, ``@delete``, ``@reset`` address one concrete name; ``@config``
+and ``@stats`` accept wildcards; ``@daemon/<id>/status`` answers the
+daemon's status. Errors are ``reply_err`` with a machine-readable code.
+(1000 per-session queryables measured 20x slower here than one ``**`` each.)
+
+Every ``on_<channel>`` method is a complete handler (counting, error replies)
+that can be called without a network, with any object that has ``key_expr``,
+``parameters``, ``payload``, ``reply``, ``reply_err`` and ``with`` support.
+"""
+
+from __future__ import annotations
+
+import math
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+import zenoh
+
+from frisch import estimators, wire
+
+from . import logs
+from .config import DaemonConfig
+from .errors import DaemonError
+from .registry import Registry
+from .replies import describe, estimate_body, estimate_payload
+
+MAX_AGE_LIMIT = 3600.0     # seconds: the largest ?max_age= an estimate query may ask for
+
+LIFECYCLE = ("create", "delete", "reset", "config", "stats")
+
+
+class Queries:
+    """The queryables of one daemon, answering from ``registry``.
+
+    ``status`` is called for every ``@daemon/<id>/status`` query (the daemon
+    assembles it from all its parts).
+    """
+
+    def __init__(self, registry: Registry, config: DaemonConfig,
+                 status: Callable[[], dict[str, Any]]) -> None:
+        self.registry = registry
+        self.daemon_id = config.id
+        self.prefix = config.prefix
+        self.max_payload_bytes = config.limits.max_payload_bytes
+        self._status = status
+        self._entities: list[Any] = []
+
+    # -------------------------------------------------------------- lifecycle
+    def declare(self, z: zenoh.Session) -> None:
+        """Declare every queryable on ``z`` (``@estimate`` first, status last)."""
+        p = self.prefix
+        self._entities.append(
+            z.declare_queryable(wire.channel_key(p, "**", "estimate"), self.on_estimate))
+        for channel in LIFECYCLE:
+            self._entities.append(z.declare_queryable(wire.channel_key(p, "**", channel),
+                                                      getattr(self, f"on_{channel}")))
+        self._entities.append(z.declare_queryable(wire.daemon_key(p, self.daemon_id, "status"),
+                                                  self.on_status))
+
+    def undeclare(self) -> None:
+        for ent in reversed(self._entities):
+            try:
+                ent.undeclare()
+            except Exception:
+                pass
+        self._entities = []
+
+    # --------------------------------------------------------------- handlers
+    def on_estimate(self, query: zenoh.Query) -> None:
+        reg = self.registry
+        reg.counters["queries"] += 1
+        with query:
+            try:
+                key = str(query.key_expr)
+                params = query.parameters
+                history = int_param(params, "history", 0)
+                max_age = float_param(params, "max_age", 0.0, MAX_AGE_LIMIT)
+                for sess in reg.matching(key, "estimate"):
+                    payload = (wire.encode(estimate_body(sess, self.daemon_id, history=history))
+                               if history else estimate_payload(sess, self.daemon_id, max_age))
+                    query.reply(reg.keyexpr(sess, "estimate"), payload)
+            except DaemonError as exc:
+                self._reply_err(query, exc.code, exc.message)
+            except Exception as exc:
+                reg.count_error("internal")
+                logs.log("internal_error", "error", code="internal", message=repr(exc),
+                         trace=traceback.format_exc(limit=3))
+                self._reply_err(query, "internal", repr(exc))
+
+    def on_create(self, query: zenoh.Query) -> None:
+        self._guarded(query, self._create)
+
+    def on_delete(self, query: zenoh.Query) -> None:
+        self._guarded(query, self._delete)
+
+    def on_reset(self, query: zenoh.Query) -> None:
+        self._guarded(query, self._reset)
+
+    def on_config(self, query: zenoh.Query) -> None:
+        self._guarded(query, self._config)
+
+    def on_stats(self, query: zenoh.Query) -> None:
+        self._guarded(query, self._stats)
+
+    def on_status(self, query: zenoh.Query) -> None:
+        self._guarded(query, lambda q: q.reply(
+            wire.daemon_key(self.prefix, self.daemon_id, "status"), wire.encode(self._status())))
+
+    # ------------------------------------------------------------- the work
+    def _create(self, query: zenoh.Query) -> None:
+        name = self._concrete_name(query, "create")
+        if name is None:
+            return
+        req = self._payload(query)
+        kind = req.get("kind")
+        if not isinstance(kind, str):
+            raise DaemonError("invalid_config", "kind: required (a string)")
+        config = req.get("config", {})
+        if not isinstance(config, dict):
+            raise DaemonError("invalid_config", "config must be a map")
+        existing = self.registry.get(name)
+        if existing is not None and req.get("exist_ok"):
+            normalized = estimators.create(kind, **config).config.to_dict()
+            if existing.kind == kind and existing.estimator.config.to_dict() == normalized:
+                self._reply(query, name, "create",
+                            describe(existing, self.daemon_id, created=False))
+                return
+        sess = self.registry.add(name, kind, config)
+        logs.log("session_created", session=name, kind=kind)
+        self._reply(query, name, "create", describe(sess, self.daemon_id, created=True))
+
+    def _delete(self, query: zenoh.Query) -> None:
+        name = self._concrete_name(query, "delete")
+        if name is None:
+            return
+        sess = self.registry.remove(name)
+        logs.log("session_deleted", session=name)
+        self._reply(query, name, "delete", {"v": wire.VERSION, "name": name, "deleted": True,
+                                            "samples": sess.estimator.samples})
+
+    def _reset(self, query: zenoh.Query) -> None:
+        name = self._concrete_name(query, "reset")
+        if name is None:
+            return
+        sess = self.registry.get(name)
+        if sess is None:
+            raise DaemonError("unknown_session", f"no session {name!r}")
+        sess.reset()
+        logs.log("session_reset", session=name)
+        self._reply(query, name, "reset", {"v": wire.VERSION, "name": name, "reset": True})
+
+    def _config(self, query: zenoh.Query) -> None:
+        for sess in self.registry.matching(str(query.key_expr), "config"):
+            self._reply(query, sess.name, "config", describe(sess, self.daemon_id))
+
+    def _stats(self, query: zenoh.Query) -> None:
+        for sess in self.registry.matching(str(query.key_expr), "stats"):
+            with sess.lock:
+                info = sess.stream_info()
+                samples = sess.estimator.samples
+            self._reply(query, sess.name, "stats", {"v": wire.VERSION, "name": sess.name,
+                                                    "kind": sess.kind, "samples": samples,
+                                                    "stream": info, "daemon": self.daemon_id})
+
+    # ---------------------------------------------------------------- helpers
+    def _guarded(self, query: zenoh.Query, handler: Callable[[zenoh.Query], None]) -> None:
+        """Run a lifecycle handler: DaemonError / WireError -> reply_err with its code."""
+        self.registry.counters["queries"] += 1
+        with query:
+            try:
+                handler(query)
+            except (DaemonError, wire.WireError) as exc:
+                self._reply_err(query, exc.code, exc.message)
+            except Exception as exc:
+                self.registry.count_error("internal")
+                logs.log("internal_error", "error", code="internal", message=repr(exc),
+                         key=str(query.key_expr), trace=traceback.format_exc(limit=3))
+                self._reply_err(query, "internal", repr(exc))
+
+    def _reply_err(self, query: zenoh.Query, code: str, message: str) -> None:
+        self.registry.count_error(code)
+        logs.log("request_error", "warn", limit_key=(str(query.key_expr), code),
+                 key=str(query.key_expr), code=code, message=message)
+        query.reply_err(wire.encode_error(code, message))
+
+    def _reply(self, query: zenoh.Query, name: str, channel: str, body: dict[str, Any]) -> None:
+        query.reply(wire.channel_key(self.prefix, name, channel), wire.encode(body))
+
+    def _concrete_name(self, query: zenoh.Query, channel: str) -> str | None:
+        """Name addressed by a lifecycle query, or None when another daemon owns it.
+
+        A daemon that does not own the name stays silent (and counts it), so
+        shards and replicas never send bystander errors; the client turns "no
+        reply" into ``not_owned`` or ``no_daemon`` using the liveliness tokens.
+        """
+        key = str(query.key_expr)
+        found = wire.split_channel_key(self.prefix, key)
+        if found is None or found[1] != channel:
+            raise DaemonError("bad_name", f"cannot parse a session name from {key!r}")
+        name = found[0]
+        try:
+            wire.check_name(name)
+        except ValueError as exc:
+            raise DaemonError("bad_name", str(exc)) from None
+        if not self.registry.owns(name):
+            self.registry.counters["not_owned"] += 1
+            logs.log("not_owned", "debug", session=name, code="not_owned")
+            return None
+        return name
+
+    def _payload(self, query: zenoh.Query) -> dict[str, Any]:
+        if query.payload is None:
+            return {}
+        raw = query.payload.to_bytes()
+        if len(raw) > self.max_payload_bytes:
+            raise DaemonError("too_large", f"payload of {len(raw)} bytes exceeds "
+                                           f"max_payload_bytes={self.max_payload_bytes}")
+        if not raw:
+            return {}
+        obj = wire.decode(raw)
+        if not isinstance(obj, dict):
+            raise DaemonError("bad_payload", "request payload must be a map")
+        if obj.get("v", wire.VERSION) != wire.VERSION:
+            raise DaemonError("bad_version", f"unsupported schema version {obj.get('v')!r}")
+        return obj
+
+
+# ------------------------------------------------------------ query parameters
+def param(params: Any, name: str) -> Any:
+    """A query parameter's raw value, or None when it is absent or empty."""
+    try:
+        value = params.get(name)
+    except Exception:
+        return None
+    return None if value in (None, "") else value
+
+
+def float_param(params: Any, name: str, default: float, limit: float) -> float:
+    """A number of seconds in ``[0, limit]``; DaemonError ``bad_parameter`` otherwise.
+
+    >>> float_param({"max_age": "2.5"}, "max_age", 0.0, 60.0)
+    2.5
+    >>> float_param({}, "max_age", 0.0, 60.0)
+    0.0
+    """
+    value = param(params, name)
+    if value is None:
+        return default
+    try:
+        x = float(value)
+    except ValueError:
+        x = math.nan
+    if not 0.0 <= x <= limit:
+        raise DaemonError("bad_parameter",
+                          f"{name} must be a number of seconds in [0, {limit:g}], got {value!r}")
+    return x
+
+
+def int_param(params: Any, name: str, default: int) -> int:
+    """A non-negative integer (negative values count as 0); ``bad_parameter`` otherwise.
+
+    >>> int_param({"history": "5"}, "history", 0), int_param({"history": "-3"}, "history", 0)
+    (5, 0)
+    """
+    value = param(params, name)
+    if value is None:
+        return default
+    try:
+        return max(0, int(value))
+    except ValueError:
+        raise DaemonError("bad_parameter", f"{name} must be an integer, got {value!r}") from None

@@ -1,0 +1,226 @@
+"""The session registry: every session this daemon holds, its limits and counters.
+
+One object owns the name -> session map, the index by samples key that the
+ingest worker looks up for every message, the wildcard-match cache, the
+daemon-wide counters and error counts, and the state-size accounting that the
+limits bound. Everything else (ingest, queries, publisher, metrics,
+snapshots) uses it through the methods below; they run on different threads,
+so the map is only changed under :attr:`Registry.lock`.
+
+>>> from frisch.service.config import Limits
+>>> reg = Registry("frisch", ["plant/**"], Limits())
+>>> sess = reg.add("plant/a", "frisch", {"n": 2})
+>>> (len(reg), "plant/a" in reg, reg.get("plant/a") is sess)
+(1, True, True)
+>>> reg.by_samples_key("frisch/plant/a/@samples") is sess
+True
+>>> [s.name for s in reg.matching("frisch/plant/*/@estimate", "estimate")]
+['plant/a']
+>>> reg.owns("plant/b"), reg.owns("other/x")
+(True, False)
+>>> reg.count_error("bad_width"); reg.error_codes, reg.counters["errors"]
+({'bad_width': 1}, 1)
+>>> reg.remove("plant/a").name, len(reg), reg.state_bytes
+('plant/a', 0, 0)
+"""
+
+from __future__ import annotations
+
+import importlib
+import threading
+from collections.abc import Iterator, Sequence
+from typing import Any
+
+import zenoh
+
+from frisch import estimators, wire
+
+from .config import Limits
+from .errors import DaemonError
+from .limits import check_config
+from .session import Session
+
+MATCH_CACHE_SIZE = 256     # distinct (key expression, channel) wildcard answers kept
+
+COUNTERS = ("messages", "samples", "queries", "publications", "errors", "creates", "deletes",
+            "not_owned")
+
+
+class Registry:
+    """Named sessions under ``prefix``, the names this daemon ``owns``, and its counters.
+
+    ``counters`` (daemon-wide, as in the status reply) and ``error_codes``
+    are plain dicts that the parts increment; errors go through
+    :meth:`count_error` so the total and the per-code counts agree.
+    """
+
+    def __init__(self, prefix: str, owns: Sequence[str], limits: Limits, *,
+                 history: int = 100, match_cache_size: int = MATCH_CACHE_SIZE) -> None:
+        self.prefix = prefix
+        self.limits = limits
+        self.history = history
+        self.counters: dict[str, Any] = dict.fromkeys(COUNTERS, 0)
+        self.error_codes: dict[str, int] = {}
+        self._owns = [zenoh.KeyExpr(f"{prefix}/{o}") for o in owns]
+        self._sessions: dict[str, Session] = {}
+        self._by_samples_key: dict[str, Session] = {}
+        self._lock = threading.RLock()
+        self._state_bytes = 0      # estimator state of all sessions, at creation
+        self._generation = 0       # bumps on every add/remove: invalidates _match_cache
+        self._match_cache: dict[tuple[str, str], tuple[int, list[Session]]] = {}
+        self._match_cache_size = match_cache_size
+
+    # ------------------------------------------------------------------ reads
+    @property
+    def lock(self) -> threading.RLock:
+        """Held while sessions are added or removed; hold it for several consistent reads."""
+        return self._lock
+
+    @property
+    def state_bytes(self) -> int:
+        """Estimator state of all sessions, as measured at their creation (limits)."""
+        return self._state_bytes
+
+    @property
+    def cached_matches(self) -> int:
+        """Wildcard answers held in the match cache (bounded by ``match_cache_size``)."""
+        return len(self._match_cache)
+
+    def __len__(self) -> int:
+        return len(self._sessions)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._sessions
+
+    def __iter__(self) -> Iterator[Session]:
+        """The sessions at this moment (a copy: adds and removes do not disturb it)."""
+        return iter(self.sessions())
+
+    def sessions(self) -> list[Session]:
+        with self._lock:
+            return list(self._sessions.values())
+
+    def names(self) -> list[str]:
+        with self._lock:
+            return list(self._sessions)
+
+    def get(self, name: str) -> Session | None:
+        return self._sessions.get(name)
+
+    def by_samples_key(self, key: str) -> Session | None:
+        """The session whose ``<prefix>/<name>/@samples`` is exactly ``key`` (ingest)."""
+        return self._by_samples_key.get(key)
+
+    def owns(self, name: str) -> bool:
+        """Whether this daemon is responsible for the session name (``owns`` config)."""
+        ke = zenoh.KeyExpr(f"{self.prefix}/{name}")
+        return any(o.includes(ke) for o in self._owns)
+
+    # ---------------------------------------------------------------- changes
+    def add(self, name: str, kind: str, config: dict[str, Any]) -> Session:
+        """Create a session (name, limits and config validated); raises DaemonError."""
+        try:
+            wire.check_name(name)
+        except ValueError as exc:
+            raise DaemonError("bad_name", str(exc)) from None
+        check_config(config, self.limits)
+        try:
+            est = estimators.create(kind, **config)
+        except estimators.EstimatorError as exc:
+            raise DaemonError(exc.code, str(exc)) from None
+        except TypeError as exc:
+            raise DaemonError("invalid_config", str(exc)) from None
+        if est.width > self.limits.max_width:
+            raise DaemonError("limit_exceeded",
+                              f"row width {est.width} exceeds max_width {self.limits.max_width}")
+        return self.insert(name, est)
+
+    def insert(self, name: str, est: estimators.Estimator, *,
+               state_bytes: int | None = None) -> Session:
+        """Hold an existing estimator as session ``name`` (creation, snapshot restore)."""
+        lim = self.limits
+        for module in type(est).preload:     # here, not in the ingest worker's first update
+            importlib.import_module(module)
+        # the kind's arrays only (state() would also copy the config: 10x slower)
+        size = est.state_nbytes() if state_bytes is None else state_bytes
+        if size > lim.max_state_bytes:
+            raise DaemonError("limit_exceeded", f"estimator state of {size} bytes exceeds "
+                                                f"max_state_bytes={lim.max_state_bytes}")
+        with self._lock:
+            if name in self._sessions:
+                raise DaemonError("exists", f"session {name!r} exists")
+            if len(self._sessions) >= lim.max_sessions:
+                raise DaemonError("limit_exceeded",
+                                  f"daemon holds max_sessions={lim.max_sessions} sessions")
+            if self._state_bytes + size > lim.max_total_state_bytes:
+                raise DaemonError("limit_exceeded",
+                                  f"sessions hold {self._state_bytes} bytes of state; {size} "
+                                  f"more exceeds max_total_state_bytes="
+                                  f"{lim.max_total_state_bytes}")
+            sess = Session(name, est, history=self.history,
+                           max_publishers=lim.max_publishers_per_session)
+            sess.state_bytes = size
+            self._state_bytes += size
+            self._sessions[name] = sess
+            self._generation += 1
+            self._match_cache.clear()
+            self._by_samples_key[wire.channel_key(self.prefix, name, "samples")] = sess
+            self.counters["creates"] += 1
+        return sess
+
+    def remove(self, name: str) -> Session:
+        """Forget session ``name``; raises DaemonError ``unknown_session``."""
+        with self._lock:
+            sess = self._sessions.pop(name, None)
+            if sess is None:
+                raise DaemonError("unknown_session", f"no session {name!r}")
+            self._generation += 1
+            self._match_cache.clear()       # and hold no reference to the deleted session
+            self._by_samples_key.pop(wire.channel_key(self.prefix, name, "samples"), None)
+            self._state_bytes -= sess.state_bytes
+            self.counters["deletes"] += 1
+        return sess
+
+    # --------------------------------------------------------------- counters
+    def count_error(self, code: str, count: int = 1) -> None:
+        """``count`` more errors of ``code`` (daemon-wide: status and metrics)."""
+        self.counters["errors"] += count
+        self.error_codes[code] = self.error_codes.get(code, 0) + count
+
+    # --------------------------------------------------------------- matching
+    def matching(self, key_expr: str, channel: str) -> list[Session]:
+        """Sessions whose ``<prefix>/<name>/@<channel>`` intersects ``key_expr``.
+
+        A wildcard's answer is cached until a session is added or removed:
+        monitors repeat the same subtree query, and 1000 ``intersects`` calls
+        cost about 0.4 ms. The returned list is shared: do not modify it.
+        """
+        found = wire.split_channel_key(self.prefix, key_expr)
+        if found is not None and found[1] == channel and not any(c in found[0] for c in "*$"):
+            s = self._sessions.get(found[0])
+            return [s] if s is not None else []
+        with self._lock:
+            generation = self._generation
+            cached = self._match_cache.get((key_expr, channel))
+            if cached is not None and cached[0] == generation:
+                return cached[1]
+            candidates = list(self._sessions.values())
+        if key_expr == wire.channel_key(self.prefix, "**", channel):
+            out = candidates                            # every session: no matching needed
+        else:
+            qke = zenoh.KeyExpr(key_expr)
+            out = [s for s in candidates if qke.intersects(self.keyexpr(s, channel))]
+        with self._lock:
+            if generation == self._generation:
+                if len(self._match_cache) >= self._match_cache_size:
+                    self._match_cache.clear()
+                self._match_cache[(key_expr, channel)] = (generation, out)
+        return out
+
+    def keyexpr(self, sess: Session, channel: str) -> zenoh.KeyExpr:
+        """``<prefix>/<name>/@<channel>`` as a zenoh key expression, built once per session."""
+        ke = sess.keyexprs.get(channel)
+        if ke is None:
+            ke = sess.keyexprs[channel] = zenoh.KeyExpr(
+                wire.channel_key(self.prefix, sess.name, channel))
+        return ke

@@ -1,0 +1,71 @@
+"""Reply bodies about one session, shared by the queryables and the publisher.
+
+An ``@estimate`` reply and an estimate publication are the same body; its
+encoded bytes are cached on the session (``Session.reply_cache``) by
+whichever builds it first, so a quiet session is encoded once, not once per
+query.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import zenoh
+
+from frisch import wire
+
+from .session import Session
+
+
+def estimate_body(sess: Session, daemon_id: str, history: int = 0) -> dict[str, Any]:
+    """``{v, name, kind, daemon, time, estimate[, history]}``; the last ``history`` kept."""
+    est = sess.current_estimate()
+    hist = None
+    if history > 0:
+        with sess.lock:
+            hist = list(sess.history)[-history:]
+    body = {"v": wire.VERSION, "name": sess.name, "kind": sess.kind,
+            "daemon": daemon_id, "time": time.time(), "estimate": est}
+    if hist is not None:
+        body["history"] = hist
+    return body
+
+
+def estimate_payload(sess: Session, daemon_id: str, max_age: float = 0.0) -> zenoh.ZBytes:
+    """The encoded estimate reply, re-encoded only when the session changed.
+
+    A wildcard get over 1000 quiet sessions then costs 1000 replies, not
+    1000 estimate copies and encodings (and not 1000 copies of the bytes
+    into zenoh: the cache holds a ``ZBytes``). ``time`` in the body is when
+    the reply was built. With ``max_age > 0`` (the ``?max_age=S`` query
+    parameter) a cached reply built at most that many seconds ago is served
+    even if samples arrived since: a monitor polling 1000 busy sessions
+    then reads what the publisher already built instead of solving 1000
+    estimates inside its query. The reply's ``samples`` and ``stream``
+    say which samples it covers.
+    """
+    tag = sess.tag()                 # read before building: the cache is never staler
+    cached = sess.reply_cache
+    if cached is not None and (cached[0] == tag or
+                               (max_age > 0.0 and time.monotonic() - cached[2] <= max_age)):
+        return cached[1]
+    payload = zenoh.ZBytes(wire.encode(estimate_body(sess, daemon_id)))
+    sess.reply_cache = (tag, payload, time.monotonic())
+    return payload
+
+
+def describe(sess: Session, daemon_id: str, **extra: Any) -> dict[str, Any]:
+    """The ``@create`` / ``@config`` reply: kind and normalised config."""
+    return {"v": wire.VERSION, "name": sess.name, "kind": sess.kind,
+            "config": sess.estimator.config.to_dict(), "daemon": daemon_id,
+            "created_at": sess.created, **extra}
+
+
+def without_stream(est: dict[str, Any]) -> dict[str, Any]:
+    """An estimate as kept in the history ring: stream counters reduced to a row count."""
+    out = dict(est)
+    stream = out.pop("stream", None)
+    if stream:
+        out["stream_samples"] = stream.get("samples")
+    return out
