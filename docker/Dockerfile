@@ -5,7 +5,7 @@
 # Run one daemon against a zenoh router:
 #     docker run --rm frisch:latest --mode client --no-listen --connect tcp/router:7447
 #
-# The same flags are run by tests/test_shard.py (taken from docker/compose.yaml).
+# The same flags are run by tests/e2e/test_shard.py (taken from docker/compose.yaml).
 FROM python:3.11-slim
 
 ENV PYTHONDONTWRITEBYTECODE=1 \

@@ -7,7 +7,7 @@
 # shard-a owns every session under plant-a/, shard-b every one under plant-b/;
 # a create for any other name is refused (not_owned). For an active-active
 # replica of shard-a, copy its service with another --id and the same --owns.
-# Commands are JSON-style lists so tests/test_shard.py can run exactly these.
+# Commands are JSON-style lists so tests/e2e/test_shard.py can run exactly these.
 name: frisch
 
 services:

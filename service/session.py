@@ -50,7 +50,7 @@ class Session:
         self.last_update = 0.0
         self.max_publishers = max_publishers
         self.estimate_cost = 0.0       # seconds the last estimate() took
-        self.keyexprs: dict[str, Any] = {}   # channel -> zenoh.KeyExpr (daemon's cache)
+        self.keyexprs: dict[str, Any] = {}   # channel -> zenoh.KeyExpr (Registry.keyexpr)
         self.reply_cache: tuple | None = None  # (stream tag, encoded reply, monotonic built)
         self.state_bytes = 0           # estimator state size at creation (limits)
 
@@ -92,7 +92,7 @@ class Session:
     def ingest(self, rows: np.ndarray, pub: str | None, seq: int | None) -> tuple[int, str | None]:
         """Apply one batch now. Returns ``(accepted rows, error code or None)``.
 
-        The daemon's hot path goes through :mod:`service.ingest`, which groups
+        The daemon's hot path goes through :mod:`frisch.service.ingest`, which groups
         messages; this is the one-message form of the same rules.
         """
         n = rows.shape[0]

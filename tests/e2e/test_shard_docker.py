@@ -5,7 +5,7 @@ checked without one: the compose file's structure (with a small parser for the
 YAML subset it is written in), that every daemon and load-generator command
 parses with the real argument parsers and validates, that the shards' key
 expressions are disjoint, and that the Dockerfile copies every package the
-project installs. tests/test_shard.py runs the shard commands themselves.
+project installs. tests/e2e/test_shard.py runs the shard commands themselves.
 """
 
 from __future__ import annotations
