@@ -12,16 +12,7 @@ from ._formats import (
     selector_arguments,
 )
 from ._text import decode_csv_samples, decode_f64_samples, decode_json_samples, sniff
-from .codec import (
-    VERSION,
-    WireError,
-    decode,
-    decode_error,
-    decode_samples,
-    encode,
-    encode_error,
-    encode_samples,
-)
+from .codec import VERSION, WireError, decode, decode_error, encode, encode_error
 from .keys import (
     CHANNELS,
     DEFAULT_PREFIX,
@@ -30,12 +21,14 @@ from .keys import (
     daemon_key,
     split_channel_key,
 )
+from .samples import Samples, decode_samples, encode_samples, parse_samples
 
 __all__ = [
     "CHANNELS",
     "JSON_ENCODING",
     "MSGPACK_ENCODING",
     "DEFAULT_PREFIX",
+    "Samples",
     "VERSION",
     "WireError",
     "channel_key",
@@ -51,6 +44,7 @@ __all__ = [
     "encode_error",
     "encode_json",
     "encode_samples",
+    "parse_samples",
     "reply_format",
     "selector_arguments",
     "sniff",

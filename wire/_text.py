@@ -44,9 +44,9 @@ from typing import Any
 
 import numpy as np
 
-from .codec import MAX_ROWS_DEFAULT, VERSION, WireError, check_pub_seq
+from .codec import VERSION, WireError
+from .samples import MAX_COLS_DEFAULT, MAX_ROWS_DEFAULT, check_pub_seq
 
-MAX_COLS_DEFAULT = 4096
 _BOM = b"\xef\xbb\xbf"
 _CSV_CHARS = re.compile(rb"[0-9eE+\-.,\t \r\n]*")
 _NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?")

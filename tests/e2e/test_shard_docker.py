@@ -5,14 +5,13 @@ checked without one: the compose file's structure (with a small parser for the
 YAML subset it is written in), that every daemon and load-generator command
 parses with the real argument parsers and validates, that the shards' key
 expressions are disjoint, and that the Dockerfile copies every package the
-project installs. tests/test_shard.py runs the shard commands themselves.
+project installs. tests/e2e/test_shard.py runs the shard commands themselves.
 """
 
 from __future__ import annotations
 
 import json
 import re
-from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -20,8 +19,9 @@ import zenoh
 from frisch.clients.cli import build_parser as frisch_parser
 from frisch.service.main import build_parser as frischd_parser
 from frisch.service.main import config_from_args
+from tests.e2e_support import ROOT
 
-DOCKER = Path(__file__).resolve().parent.parent / "docker"
+DOCKER = ROOT / "docker"
 
 
 # ------------------------------------------------------------ tiny YAML subset
