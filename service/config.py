@@ -2,17 +2,80 @@
 
 Precedence: defaults < ``--config FILE`` (JSON) < flags. Every key here is
 documented in the README ("Daemon configuration").
+
+The config is typed and validated (:meth:`DaemonConfig.validate`), whatever it
+came from: a value of the wrong type (``"history": "100"``), a non-integer
+count (``history`` 5.5), a non-finite or negative period (``publish_interval``
+NaN), ``limits`` that is not a map, an unknown key, or a snapshot path in a
+directory that does not exist raises :class:`ConfigError`, whose message
+names the key; ``frischd`` prints it and exits with status 2. A list of
+strings (``listen``, ``connect``, ``owns``) also accepts one string, taken as
+a one-element list (``"owns": "**"`` is ``["**"]``), never split into characters.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import socket
 from typing import Any
 
 from frisch import wire
+
+
+class ConfigError(ValueError):
+    """An invalid daemon configuration; the message names the key."""
+
+
+def _type_name(value: Any) -> str:
+    if isinstance(value, bool):
+        return "a boolean"
+    name = {"str": "string", "int": "integer", "float": "number", "list": "list",
+            "dict": "map", "NoneType": "null"}.get(type(value).__name__, type(value).__name__)
+    return f"{'an' if name[0] in 'aeiou' else 'a'} {name}"
+
+
+def _check_number(key: str, value: Any, *, integer: bool, minimum: float | None = 0.0,
+                  positive: bool = False) -> None:
+    """``value`` must be an int (``integer``) or a finite int/float, >= minimum / > 0."""
+    if integer:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key} must be an integer, got {value!r} ({_type_name(value)})")
+    else:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key} must be a number, got {value!r} ({_type_name(value)})")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key} must be a finite number, got {value!r}")
+    if positive and value <= 0:
+        raise ConfigError(f"{key} must be a positive number, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise ConfigError(f"{key} must be >= {minimum:g}, got {value!r}")
+
+
+def _integral(value: Any) -> Any:
+    """An integral float (``100.0``, as some JSON writers put it) as an int; else as is."""
+    if isinstance(value, float) and math.isfinite(value) and value.is_integer():
+        return int(value)
+    return value
+
+
+def _check_str(key: str, value: Any) -> None:
+    if not isinstance(value, str):
+        raise ConfigError(f"{key} must be a string, got {value!r} ({_type_name(value)})")
+
+
+def _str_list(key: str, value: Any) -> list[str]:
+    """A list of strings; one string is a one-element list."""
+    if isinstance(value, str):
+        return [value]
+    if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+        raise ConfigError(f"{key} must be a list of strings (or one string), got {value!r}")
+    return list(value)
+
+
+LOG_LEVELS = ("debug", "info", "warn", "error")
 
 
 @dataclasses.dataclass
@@ -38,8 +101,29 @@ class Limits:
     def validate(self) -> None:
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0:
-                raise ValueError(f"limits.{f.name} must be a positive number, got {value!r}")
+            integer = isinstance(f.default, int)
+            value = _integral(value) if integer else value
+            setattr(self, f.name, value)
+            _check_number(f"limits.{f.name}", value, integer=integer, positive=True)
+
+    def set_from_text(self, key: str, text: str) -> None:
+        """``--limit NAME=VALUE``: a known limit, a number of the limit's type."""
+        fields = {f.name: f for f in dataclasses.fields(self)}
+        field = fields.get(key)
+        if field is None:
+            raise ConfigError(f"--limit expects NAME=VALUE with a known limit name, got "
+                              f"{key!r} (known: {', '.join(sorted(fields))})")
+        try:
+            value: float = float(text)
+        except ValueError:
+            raise ConfigError(f"--limit {key}: not a number: {text!r}") from None
+        if not math.isfinite(value) or value <= 0:
+            raise ConfigError(f"--limit {key}: must be a positive finite number, got {text!r}")
+        if isinstance(field.default, int):
+            if not value.is_integer():
+                raise ConfigError(f"--limit {key}: must be an integer, got {text!r}")
+            value = int(value)
+        setattr(self, key, value)
 
 
 @dataclasses.dataclass
@@ -64,53 +148,103 @@ class DaemonConfig:
     limits: Limits = dataclasses.field(default_factory=Limits)
 
     def validate(self) -> None:
+        self._check_types()
         if self.mode not in ("peer", "router", "client"):
-            raise ValueError(f"mode must be peer, router or client, got {self.mode!r}")
+            raise ConfigError(f"mode must be peer, router or client, got {self.mode!r}")
         if not self.prefix or any(c in self.prefix for c in "*$?#@") or self.prefix.endswith("/"):
-            raise ValueError(f"invalid prefix {self.prefix!r}")
-        if self.publish_interval < 0:
-            raise ValueError("publish_interval must be >= 0")
+            raise ConfigError(f"invalid prefix {self.prefix!r}")
+        if self.log_level not in LOG_LEVELS:
+            raise ConfigError(f"log_level must be one of {', '.join(LOG_LEVELS)}, "
+                              f"got {self.log_level!r}")
+        self.limits.validate()
         if not 0 <= self.history <= self.limits.max_history:
-            raise ValueError(f"history must be in [0, {self.limits.max_history}]")
+            raise ConfigError(f"history must be in [0, {self.limits.max_history}] "
+                              f"(limits.max_history), got {self.history!r}")
         if not self.id:
             self.id = f"{socket.gethostname()}-{os.getpid()}"
         for chunk in self.id.split("/"):
             if not chunk or any(c in chunk for c in "*$?#@"):
-                raise ValueError(f"invalid daemon id {self.id!r}")
+                raise ConfigError(f"invalid daemon id {self.id!r}")
         if not self.owns:
-            raise ValueError("owns must list at least one key expression")
+            raise ConfigError("owns must list at least one key expression")
         for ke in self.owns:
             if not ke or ke.startswith("/") or ke.endswith("/") or "@" in ke:
-                raise ValueError(f"invalid owns key expression {ke!r} (relative to the prefix, "
+                raise ConfigError(f"invalid owns key expression {ke!r} (relative to the prefix, "
                                  "e.g. 'plant-a/**')")
         if not 0 <= self.switch_interval <= 1:
-            raise ValueError("switch_interval must be in [0, 1] seconds (0: leave CPython's)")
-        if self.snapshot_interval < 0:
-            raise ValueError("snapshot_interval must be >= 0")
+            raise ConfigError("switch_interval must be in [0, 1] seconds (0: leave CPython's)")
         if self.metrics:
             host, sep, port = self.metrics.rpartition(":")
             if not sep or not host or not port.isdigit():
-                raise ValueError(f"metrics must be HOST:PORT, got {self.metrics!r}")
-        self.limits.validate()
+                raise ConfigError(f"metrics must be HOST:PORT, got {self.metrics!r}")
+        if self.snapshot:
+            path = os.path.abspath(self.snapshot)
+            directory = os.path.dirname(path)
+            if os.path.isdir(path):
+                raise ConfigError(f"snapshot {self.snapshot!r} is a directory, not a file")
+            if not os.path.isdir(directory):
+                raise ConfigError(f"snapshot {self.snapshot!r}: directory {directory!r} "
+                                  "does not exist")
+            if not os.access(directory, os.W_OK | os.X_OK):
+                raise ConfigError(f"snapshot {self.snapshot!r}: directory {directory!r} "
+                                  "is not writable")
+
+    def _check_types(self) -> None:
+        """Every key has its type (``ConfigError`` naming the key); normalises lists."""
+        for key in ("mode", "prefix", "id", "snapshot", "metrics", "log_level",
+                    "zenoh_config_file"):
+            _check_str(key, getattr(self, key))
+        for key in ("listen", "connect", "owns"):
+            setattr(self, key, _str_list(key, getattr(self, key)))
+        for key in ("publish_interval", "snapshot_interval", "switch_interval"):
+            _check_number(key, getattr(self, key), integer=False)
+        self.history = _integral(self.history)
+        _check_number("history", self.history, integer=True)
+        for key in ("multicast_scouting", "demo"):
+            if not isinstance(getattr(self, key), bool):
+                raise ConfigError(f"{key} must be true or false, got {getattr(self, key)!r}")
+        if not isinstance(self.zenoh, dict) or not all(isinstance(k, str) for k in self.zenoh):
+            raise ConfigError(f"zenoh must be a map of zenoh config keys, got {self.zenoh!r}")
+        if not isinstance(self.limits, Limits):
+            raise ConfigError(f"limits must be a map, got {self.limits!r}")
 
     @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> DaemonConfig:
+    def from_dict(cls, values: Any) -> DaemonConfig:
+        """A config from a JSON object, type-checked (``ConfigError`` naming the key)."""
+        if not isinstance(values, dict):
+            raise ConfigError(f"the config must be a JSON object, got {_type_name(values)}")
         values = dict(values)
         known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(values) - known
+        unknown = {str(k) for k in values} - known
         if unknown:
-            raise ValueError(f"unknown config keys: {', '.join(sorted(unknown))}")
-        limits = values.pop("limits", {}) or {}
+            raise ConfigError(f"unknown config keys: {', '.join(sorted(unknown))} "
+                              f"(known: {', '.join(sorted(known))})")
+        limits = values.pop("limits", None)
+        if limits is None:
+            limits = {}
+        if not isinstance(limits, dict):
+            raise ConfigError(f"limits must be a map of limit names to numbers, got {limits!r}")
         lknown = {f.name for f in dataclasses.fields(Limits)}
-        if set(limits) - lknown:
-            raise ValueError(f"unknown limits: {', '.join(sorted(set(limits) - lknown))}")
+        if {str(k) for k in limits} - lknown:
+            raise ConfigError(f"unknown limits: {', '.join(sorted(set(limits) - lknown))}")
         cfg = cls(**values, limits=Limits(**limits))
+        cfg._check_types()           # the rest (ranges, paths) once flags are applied
+        cfg.limits.validate()
         return cfg
 
     @classmethod
     def load(cls, path: str) -> DaemonConfig:
-        with open(path, encoding="utf-8") as fh:
-            return cls.from_dict(json.load(fh))
+        try:
+            with open(path, encoding="utf-8") as fh:
+                doc = json.load(fh)
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"{path}: not valid JSON: {exc}") from None
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+        try:
+            return cls.from_dict(doc)
+        except ConfigError as exc:
+            raise ConfigError(f"{path}: {exc}") from None
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -3,14 +3,22 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
+import select
 import signal
 import sys
 import threading
+import time
+from collections.abc import Iterator
 
 from . import logs
-from .config import DaemonConfig
+from .config import ConfigError, DaemonConfig
 from .daemon import Daemon
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+STOP_TIMEOUT = 60.0   # seconds: a stop that takes longer ends the process (exit status 1)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -78,20 +86,15 @@ def config_from_args(args: argparse.Namespace) -> DaemonConfig:
         cfg.metrics = args.metrics
     for item in args.limit or []:
         key, sep, value = item.partition("=")
-        current = getattr(cfg.limits, key, None) if not key.startswith("_") else None
-        if not sep or not isinstance(current, (int, float)):
-            raise ValueError(f"--limit expects NAME=VALUE with a known limit name, got {item!r}")
-        try:
-            setattr(cfg.limits, key, int(float(value)) if isinstance(current, int)
-                    else float(value))
-        except ValueError:
-            raise ValueError(f"--limit {key}: not a number: {value!r}") from None
+        if not sep:
+            raise ConfigError(f"--limit expects NAME=VALUE with a known limit name, got {item!r}")
+        cfg.limits.set_from_text(key.strip(), value.strip())
     if args.zenoh_config:
         cfg.zenoh_config_file = args.zenoh_config
     for item in args.zenoh or []:
         key, sep, value = item.partition("=")
         if not sep:
-            raise SystemExit(f"--zenoh expects KEY=JSON, got {item!r}")
+            raise ConfigError(f"--zenoh expects KEY=JSON, got {item!r}")
         try:
             cfg.zenoh[key] = json.loads(value)
         except json.JSONDecodeError:
@@ -103,41 +106,108 @@ def config_from_args(args: argparse.Namespace) -> DaemonConfig:
     return cfg
 
 
+@contextlib.contextmanager
+def stop_signals() -> Iterator[int]:
+    """SIGINT/SIGTERM -> one byte on a pipe; yields the pipe's read end.
+
+    The Python-level handler does nothing at all: the interpreter's C handler
+    writes the signal number to the wakeup fd (``signal.set_wakeup_fd``, an
+    async-signal-safe ``write``), and the main thread waits on the pipe with
+    ``select``. No lock, no ``Event``: a handler cannot re-enter anything, so a
+    burst of any number of signals cannot deadlock (``Event.set`` in a handler
+    did, issue 14). Repeated signals while stopping are ignored: the stop
+    already under way finishes and writes the stop snapshot.
+    """
+    rfd, wfd = os.pipe()
+    for fd in (rfd, wfd):
+        os.set_blocking(fd, False)
+    old_handlers = {sig: signal.getsignal(sig) for sig in STOP_SIGNALS}
+    old_wakeup = signal.set_wakeup_fd(wfd, warn_on_full_buffer=False)
+    try:
+        for sig in STOP_SIGNALS:
+            signal.signal(sig, _ignore_signal)
+        yield rfd
+    finally:
+        signal.set_wakeup_fd(old_wakeup)
+        for sig, handler in old_handlers.items():
+            signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+        os.close(rfd)
+        os.close(wfd)
+
+
+def _ignore_signal(signum, frame) -> None:  # noqa: ARG001
+    """Installed so SIGINT/SIGTERM do not kill the process; the wakeup fd does the work."""
+
+
+def wait_for_stop_signal(rfd: int, poll: float = 1.0) -> int:
+    """Block until a stop signal's byte arrives on ``rfd``; returns the signal number."""
+    while True:
+        ready, _, _ = select.select([rfd], [], [], poll)
+        if ready:
+            try:
+                data = os.read(rfd, 64)
+            except BlockingIOError:
+                continue
+            if data:
+                return data[0]
+
+
+def _signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return str(signum)
+
+
+def _stop_watchdog(timeout: float) -> threading.Event:
+    """A stop that has not finished after ``timeout`` seconds ends the process."""
+    done = threading.Event()
+
+    def watch() -> None:
+        if not done.wait(timeout):
+            logs.log("stop_timeout", "error", seconds=timeout,
+                     message="stop did not finish in time; exiting")
+            os._exit(1)
+
+    threading.Thread(target=watch, name="frischd-stop-watchdog", daemon=True).start()
+    return done
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         cfg = config_from_args(args)
         cfg.validate()
-    except (ValueError, OSError) as exc:
+    except (ConfigError, ValueError, OSError) as exc:
         print(f"frischd: {exc}", file=sys.stderr)
         return 2
-    stop = threading.Event()
+    with stop_signals() as wakeup:
+        daemon = Daemon(cfg)
+        try:
+            daemon.start()
+        except Exception as exc:
+            logs.log("start_failed", "error", message=str(exc))
+            print(f"frischd: cannot start: {exc}", file=sys.stderr)
+            return 1
+        demo = None
+        try:
+            if cfg.demo:
+                from .demo import Demo
 
-    def on_signal(signum, frame):  # noqa: ARG001
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    daemon = Daemon(cfg)
-    try:
-        daemon.start()
-    except Exception as exc:
-        logs.log("start_failed", "error", message=str(exc))
-        print(f"frischd: cannot start: {exc}", file=sys.stderr)
-        return 1
-    demo = None
-    try:
-        if cfg.demo:
-            from .demo import Demo
-
-            demo = Demo(daemon)
-            demo.start()
-        while not stop.wait(0.5):
-            pass
-    finally:
-        if demo is not None:
-            demo.stop()
-        daemon.stop()
+                demo = Demo(daemon)
+                demo.start()
+            signum = wait_for_stop_signal(wakeup)
+            logs.log("stop_signal", signal=_signal_name(signum))
+        finally:
+            t0 = time.monotonic()
+            done = _stop_watchdog(STOP_TIMEOUT)
+            try:
+                if demo is not None:
+                    demo.stop()
+                daemon.stop()
+            finally:
+                done.set()
+            logs.log("stopped", seconds=f"{time.monotonic() - t0:.3f}")
     return 0
 
 
