@@ -107,7 +107,7 @@ def config_from_args(args: argparse.Namespace) -> DaemonConfig:
 
 
 @contextlib.contextmanager
-def stop_signals() -> Iterator[int]:
+def stop_signals(*, restore: bool = True) -> Iterator[int]:
     """SIGINT/SIGTERM -> one byte on a pipe; yields the pipe's read end.
 
     The Python-level handler does nothing at all: the interpreter's C handler
@@ -116,7 +116,10 @@ def stop_signals() -> Iterator[int]:
     ``select``. No lock, no ``Event``: a handler cannot re-enter anything, so a
     burst of any number of signals cannot deadlock (``Event.set`` in a handler
     did, issue 14). Repeated signals while stopping are ignored: the stop
-    already under way finishes and writes the stop snapshot.
+    already under way finishes and writes the stop snapshot. At exit the old
+    handlers come back, or with ``restore=False`` (the daemon's process, about
+    to exit) SIGINT/SIGTERM stay ignored, so a late signal of a burst cannot
+    turn a clean stop into a death by signal.
     """
     rfd, wfd = os.pipe()
     for fd in (rfd, wfd):
@@ -128,9 +131,10 @@ def stop_signals() -> Iterator[int]:
             signal.signal(sig, _ignore_signal)
         yield rfd
     finally:
-        signal.set_wakeup_fd(old_wakeup)
         for sig, handler in old_handlers.items():
-            signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+            signal.signal(sig, (handler if handler is not None else signal.SIG_DFL) if restore
+                          else signal.SIG_IGN)
+        signal.set_wakeup_fd(old_wakeup)
         os.close(rfd)
         os.close(wfd)
 
@@ -181,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError, OSError) as exc:
         print(f"frischd: {exc}", file=sys.stderr)
         return 2
-    with stop_signals() as wakeup:
+    with stop_signals(restore=False) as wakeup:
         daemon = Daemon(cfg)
         try:
             daemon.start()
