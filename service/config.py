@@ -40,16 +40,18 @@ def _type_name(value: Any) -> str:
 def _check_number(key: str, value: Any, *, integer: bool, minimum: float | None = 0.0,
                   positive: bool = False) -> None:
     """``value`` must be an int (``integer``) or a finite int/float, >= minimum / > 0."""
+    what = ("a positive " if positive else "") + ("integer" if integer else "number")
     if integer:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{key} must be an integer, got {value!r} ({_type_name(value)})")
+            raise ConfigError(f"{key} must be {'an' if what[0] == 'i' else 'a'} {what}, "
+                              f"got {value!r} ({_type_name(value)})")
     else:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key} must be a number, got {value!r} ({_type_name(value)})")
+            raise ConfigError(f"{key} must be a {what}, got {value!r} ({_type_name(value)})")
         if not math.isfinite(value):
-            raise ConfigError(f"{key} must be a finite number, got {value!r}")
+            raise ConfigError(f"{key} must be a finite {what}, got {value!r}")
     if positive and value <= 0:
-        raise ConfigError(f"{key} must be a positive number, got {value!r}")
+        raise ConfigError(f"{key} must be a {what}, got {value!r}")
     if minimum is not None and value < minimum:
         raise ConfigError(f"{key} must be >= {minimum:g}, got {value!r}")
 
