@@ -8,6 +8,7 @@ import json
 import os
 import select
 import signal
+import subprocess
 import sys
 import threading
 import time
@@ -177,6 +178,30 @@ def _stop_watchdog(timeout: float) -> threading.Event:
     return done
 
 
+def start_demo(cfg: DaemonConfig) -> subprocess.Popen:
+    """``--demo``: the ``frisch demo`` client as a child process on the daemon's endpoint.
+
+    The demo is a client like any other (it creates sessions, feeds and queries
+    them over zenoh), so it runs as one; its output goes to the daemon's stdout.
+    """
+    endpoint = (cfg.listen or cfg.connect)[0]
+    cmd = [sys.executable, "-m", "frisch.clients.cli", "demo", "--connect", endpoint,
+           "--prefix", cfg.prefix]
+    if cfg.zenoh_config_file:
+        cmd += ["--zenoh-config", cfg.zenoh_config_file]
+    # its own process group: a Ctrl-C reaches the daemon, which then stops the demo
+    return subprocess.Popen(cmd, start_new_session=True)
+
+
+def stop_demo(proc: subprocess.Popen, timeout: float = 3.0) -> None:
+    proc.terminate()
+    try:
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -196,10 +221,7 @@ def main(argv: list[str] | None = None) -> int:
         demo = None
         try:
             if cfg.demo:
-                from .demo import Demo
-
-                demo = Demo(daemon)
-                demo.start()
+                demo = start_demo(cfg)
             signum = wait_for_stop_signal(wakeup)
             logs.log("stop_signal", signal=_signal_name(signum))
         finally:
@@ -207,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
             done = _stop_watchdog(STOP_TIMEOUT)
             try:
                 if demo is not None:
-                    demo.stop()
+                    stop_demo(demo)
                 daemon.stop()
             finally:
                 done.set()

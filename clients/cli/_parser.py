@@ -24,6 +24,7 @@ from ._commands import (
     cmd_watch,
 )
 from ._common import common_parser
+from ._demo import add_demo_command
 from ._loadgen import add_loadgen_command
 from ._plot import add_plot_command
 
@@ -107,6 +108,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rows of kind, size, us_per_update, baseline_us_per_update, ratio")
     s.set_defaults(func=cmd_bench)
 
+    add_demo_command(sub, common)
     add_loadgen_command(sub, common)
     add_plot_command(sub, common)
     return p

@@ -102,7 +102,7 @@ def test_make_run_demo_shows_live_estimates(tmp_path):
     finally:
         c.close()
         assert d.stop() == 0
-    assert "frischd demo: feeding" in printed
+    assert "frisch demo: feeding" in printed
     table = [ln for ln in printed.splitlines() if "demo/static/bbrf" in ln and "samples=" in ln]
     assert table, printed[-2000:]
     assert got["demo/static/bbrf"]["estimate"]["samples"] > 0
