@@ -47,7 +47,7 @@ def positions(c: Client, name: str, timeout: float = 5.0) -> dict[str, int]:
 def feed_acked_by(c: Client, name: str, rows: np.ndarray, replicas: set[str]) -> None:
     """Publish one message and wait until every replica in ``replicas`` has applied it."""
     c.feed(name, rows, batch=rows.shape[0], wait=False)
-    target = c._seq[name]
+    target = c.sent_rows(name)
     deadline = time.monotonic() + 10
     while True:
         pos = positions(c, name)
