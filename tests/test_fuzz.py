@@ -296,12 +296,13 @@ def test_decode_samples_never_crashes(payload: bytes) -> None:
     try:
         rows, pub, seq = wire.decode_samples(payload, max_rows=1000, max_cols=64)
     except wire.WireError as exc:
-        assert exc.code in {"bad_payload", "bad_version", "bad_shape", "too_many_rows"}
+        assert exc.code in {"bad_payload", "bad_version", "bad_shape", "too_many_rows",
+                            "bad_seq"}
         return
     assert rows.dtype == np.float64 and rows.ndim == 2
     assert rows.shape[0] <= 1000 and rows.shape[1] <= 64
     assert pub is None or isinstance(pub, str)
-    assert seq is None or (isinstance(seq, int) and seq >= 0)
+    assert seq is None or (isinstance(seq, int) and 0 <= seq <= wire.MAX_SEQ - rows.shape[0])
 
 
 _daemon = Daemon(DaemonConfig(id="fuzz-unit", listen=[],

@@ -4,9 +4,14 @@ Both ``service`` and ``clients`` import this package; neither imports the other.
 Documented in the README ("Key space", "Wire format").
 """
 
-from .codec import (
+from .codec import (  # noqa
+    MAX_PUB_LENGTH,
+    MAX_SEQ,
     VERSION,
     WireError,
+    check_pub,
+    check_rows,
+    check_seq,
     decode,
     decode_error,
     decode_samples,
@@ -26,9 +31,14 @@ from .keys import (
 __all__ = [
     "CHANNELS",
     "DEFAULT_PREFIX",
+    "MAX_PUB_LENGTH",
+    "MAX_SEQ",
     "VERSION",
     "WireError",
     "channel_key",
+    "check_pub",
+    "check_rows",
+    "check_seq",
     "check_name",
     "daemon_key",
     "decode",
