@@ -4,7 +4,7 @@ Both ``service`` and ``clients`` import this package; neither imports the other.
 Documented in the README ("Key space", "Wire format").
 """
 
-from .codec import (  # noqa
+from .codec import (
     MAX_PUB_LENGTH,
     MAX_SEQ,
     VERSION,
