@@ -764,7 +764,9 @@ def test_signal_burst(tmp_path, pattern: str) -> None:
 
 
 # ====================================================================== restore (finding 8)
-@pytest.mark.parametrize("bad_name", ["ctl/*", "ctl/**", "a/@samples", "", "x" * 300])
+@pytest.mark.parametrize("bad_name", ["ctl/*", "ctl/**", "a/@samples", "", "x" * 300],
+                         ids=["ctl-star", "ctl-double-star", "channel-chunk", "empty",
+                              "300-characters"])
 def test_restore_checks_names(tmp_path, bad_name: str) -> None:
     """A snapshot record with an invalid session name is never a live session."""
     d = Frischd(tmp_path, "--publish-interval", "0").connect()
