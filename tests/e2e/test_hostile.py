@@ -622,7 +622,7 @@ def test_memory_history_ring_is_counted(hostile: Hostile) -> None:
             assert [r.code for r in replies] == ["ok"], [r.payload[:300] for r in replies]
             rows = simulate("frisch", {"n": n}, 2000, 5)
             seq = 0
-            t_end = time.monotonic() + 3.0
+            t_end = time.monotonic() + 4.0
             while time.monotonic() < t_end:                 # a new estimate every pass
                 chunk = rows[seq % 1900:seq % 1900 + 20]
                 hostile.d.put(name, samples_raw(chunk, pub="w", seq=seq))
@@ -631,8 +631,8 @@ def test_memory_history_ring_is_counted(hostile: Hostile) -> None:
             hist = hostile.d.request(name, "estimate", params="history=100", timeout=10.0)
             assert [r.code for r in hist] == ["ok"]
             size = len(hist[0].payload)
-            assert size <= 1.5 * STATE_LIMIT, \
-                f"?history=100 reply of {size / 1e6:.1f} MB > 1.5 x max_state_bytes"
+            assert size <= 1.25 * STATE_LIMIT, \
+                f"?history=100 reply of {size / 1e6:.1f} MB > max_state_bytes (2 MB)"
             info["max_reply"] = size
     finally:
         hostile.d.delete(name)
