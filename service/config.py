@@ -179,6 +179,13 @@ class DaemonConfig:
             host, sep, port = self.metrics.rpartition(":")
             if not sep or not host or not port.isdigit():
                 raise ConfigError(f"metrics must be HOST:PORT, got {self.metrics!r}")
+
+    def check_paths(self) -> None:
+        """Files the daemon will write, checked on this host before it starts.
+
+        Apart from :meth:`validate` so that a config meant for another host (a
+        container's ``/data``) can be validated here.
+        """
         if self.snapshot:
             path = os.path.abspath(self.snapshot)
             directory = os.path.dirname(path)

@@ -18,7 +18,7 @@ from .config import ConfigError, DaemonConfig
 from .daemon import Daemon
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-STOP_TIMEOUT = 60.0   # seconds: a stop that takes longer ends the process (exit status 1)
+STOP_TIMEOUT = 30.0   # seconds: a stop that takes longer ends the process (exit status 1)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -152,8 +152,9 @@ def wait_for_stop_signal(rfd: int, poll: float = 1.0) -> int:
                 data = os.read(rfd, 64)
             except BlockingIOError:
                 continue
-            if data:
-                return data[0]
+            for signum in data:          # the wakeup fd gets every handled signal's number
+                if signum in STOP_SIGNALS:
+                    return signum
 
 
 def _signal_name(signum: int) -> str:
@@ -182,6 +183,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = config_from_args(args)
         cfg.validate()
+        cfg.check_paths()          # a snapshot in a missing directory: refused at start
     except (ConfigError, ValueError, OSError) as exc:
         print(f"frischd: {exc}", file=sys.stderr)
         return 2
