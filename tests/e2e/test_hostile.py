@@ -911,3 +911,70 @@ def test_acl_roles_keep_their_verbs(acl: AclSetup) -> None:
         reader.put(f"{PREFIX}/site/a/@samples", samples_raw(np.ones((5, 1)), pub="rd", seq=0))
         time.sleep(0.3)
         assert "rd" not in acl.d.stats("site/a")["stream"]["publishers"]
+
+
+# --------------------------------------------------------------- the same for mutual TLS
+def _openssl(*args: str, cwd: Path) -> None:
+    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True, timeout=60)
+
+
+def _make_pki(d: Path, names: list[str]) -> None:
+    """A CA and, per name, a PKCS#8 key and a certificate with that CN (test only)."""
+    _openssl("ecparam", "-name", "prime256v1", "-genkey", "-noout", "-out", "ca.ec.pem", cwd=d)
+    _openssl("pkcs8", "-topk8", "-nocrypt", "-in", "ca.ec.pem", "-out", "ca.key.pem", cwd=d)
+    _openssl("req", "-x509", "-new", "-key", "ca.key.pem", "-sha256", "-days", "1",
+             "-subj", "/CN=ca", "-out", "ca.pem", cwd=d)
+    (d / "server.ext").write_text("subjectAltName=IP:127.0.0.1,DNS:localhost\n"
+                                  "extendedKeyUsage=serverAuth\n")
+    (d / "client.ext").write_text("extendedKeyUsage=clientAuth\n")
+    for name in names:
+        _openssl("ecparam", "-name", "prime256v1", "-genkey", "-noout", "-out",
+                 f"{name}.ec.pem", cwd=d)
+        _openssl("pkcs8", "-topk8", "-nocrypt", "-in", f"{name}.ec.pem", "-out",
+                 f"{name}.key.pem", cwd=d)
+        _openssl("req", "-new", "-key", f"{name}.key.pem", "-subj", f"/CN={name}", "-out",
+                 f"{name}.csr", cwd=d)
+        _openssl("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca.key.pem",
+                 "-CAcreateserial", "-days", "1", "-sha256", "-extfile",
+                 "server.ext" if name == "server" else "client.ext", "-out", f"{name}.pem",
+                 cwd=d)
+
+
+def test_acl_mtls_reader_cannot_forge_nor_declare(tmp_path) -> None:
+    tls = tmp_path / "tls"
+    tls.mkdir()
+    _make_pki(tls, ["server", "admin", "reader"])
+    text = (SECURITY / "mtls-acl.json5").read_text().replace("/etc/frisch/", f"{tmp_path}/")
+    conf = tmp_path / "mtls.json5"
+    conf.write_text(text)
+    ep = f"tls/127.0.0.1:{free_port()}"
+
+    def cert(who: str) -> dict[str, Any]:
+        return {"transport/link/tls/root_ca_certificate": str(tls / "ca.pem"),
+                "transport/link/tls/enable_mtls": True,
+                "transport/link/tls/connect_certificate": str(tls / f"{who}.pem"),
+                "transport/link/tls/connect_private_key": str(tls / f"{who}.key.pem")}
+
+    d = Frischd(tmp_path, "--zenoh-config", str(conf), "--publish-interval", "0.05",
+                listen=ep, zconf=cert("admin")).connect()
+    try:
+        assert d.z is not None
+        d.create("lab/a", "noisy-ar", {"n": 2})
+        sub, seen = _collect(d.z, f"{PREFIX}/**/@estimate")
+        with open_session(ep, cert("reader")) as reader:
+            time.sleep(0.3)
+            token = reader.liveliness().declare_token(f"{PREFIX}/@daemon/fake/alive")
+            for _ in range(5):
+                reader.put(f"{PREFIX}/lab/forged/@estimate", pack({"v": 1, "forged": True}))
+            got = get(reader, f"{PREFIX}/lab/**/@estimate")
+            time.sleep(0.5)
+            alive = [str(r.ok.key_expr) for r in d.z.liveliness().get(
+                f"{PREFIX}/@daemon/*/alive", timeout=2.0) if r.ok is not None]
+            token.undeclare()
+        sub.undeclare()
+        assert [r.code for r in got] == ["ok"]               # the reader still reads
+        assert f"{PREFIX}/lab/forged/@estimate" not in seen
+        assert f"{PREFIX}/@daemon/fake/alive" not in alive
+        assert f"{PREFIX}/@daemon/{d.id}/alive" in alive
+    finally:
+        d.stop()
