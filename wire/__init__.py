@@ -21,10 +21,22 @@ from .keys import (
     daemon_key,
     split_channel_key,
 )
-from .samples import Samples, decode_samples, encode_samples, parse_samples
+from .samples import (
+    MAX_PUB_LENGTH,
+    MAX_SEQ,
+    Samples,
+    check_pub,
+    check_rows,
+    check_seq,
+    decode_samples,
+    encode_samples,
+    parse_samples,
+)
 
 __all__ = [
     "CHANNELS",
+    "MAX_PUB_LENGTH",
+    "MAX_SEQ",
     "JSON_ENCODING",
     "MSGPACK_ENCODING",
     "DEFAULT_PREFIX",
@@ -32,6 +44,9 @@ __all__ = [
     "VERSION",
     "WireError",
     "channel_key",
+    "check_pub",
+    "check_rows",
+    "check_seq",
     "check_name",
     "daemon_key",
     "decode",

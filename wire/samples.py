@@ -12,6 +12,25 @@ A samples message is a msgpack map::
 followed by one starting at s + r, so a gap is a number of missing samples.
 ``pub`` and ``seq`` are optional (a publisher without them is not tracked).
 
+Bounds, checked before any row is decoded:
+
+* ``seq + rows <= MAX_SEQ = 2**53`` (code ``bad_seq``). 2**53 is exact in a
+  float64 (JSON and JavaScript readers keep it), a publisher at 10 million
+  rows a second needs 28 years to reach it, and a position or a sum of a
+  few thousand of them stays far below msgpack's 2**64 - 1, so no counter
+  the daemon derives from ``seq`` makes a reply or a snapshot unencodable.
+  (A counter that *accumulates* gaps, such as ``missing``, must still
+  saturate on its own: 2048 fresh publishers each starting at 2**53 - 1
+  would add up to 2**64.)
+* ``pub`` is a string of at most ``MAX_PUB_LENGTH`` characters (``bad_payload``):
+  the daemon keeps it per session and repeats it in every ``@stats`` reply.
+* the ``rows`` form is checked for its shape while it is unpacked (no array
+  longer than ``max(max_rows, max_cols)`` is ever built; then at most
+  ``max_rows`` rows of at most ``max_cols`` equal-length columns), code
+  ``too_many_rows`` or ``bad_shape``, and every value must be an integer or a
+  float: strings, booleans, nulls and maps are ``bad_shape`` (never converted
+  to numbers).
+
 :func:`parse_samples` is the one implementation of these rules. The daemon's
 ingest worker calls it for every message: the raw form stays ``bytes`` (no
 numpy call per message) until a group of messages is joined into one update.
@@ -43,6 +62,9 @@ from .codec import VERSION, WireError
 
 MAX_ROWS_DEFAULT = 100_000
 MAX_COLS_DEFAULT = 4096
+MAX_SEQ = 2**53          # seq + rows of a samples message never exceeds it (bad_seq)
+MAX_PUB_LENGTH = 256     # characters of a publisher id
+_NUMBER_TYPES = frozenset((int, float))
 
 
 class Samples:
@@ -91,13 +113,64 @@ def encode_samples(rows: Any, *, pub: str | None = None, seq: int | None = None,
     return msgpack.packb(msg, use_bin_type=True)
 
 
-def check_pub_seq(pub: Any, seq: Any) -> tuple[str | None, int | None]:
-    """The optional ``pub`` (a string) and ``seq`` (a non-negative integer) of a message."""
-    if pub is not None and type(pub) is not str:
-        raise WireError("bad_payload", "pub must be a string")
-    if seq is not None and (type(seq) is not int or seq < 0):     # bool is not int here
+def check_seq(seq: Any, rows: int = 0) -> int | None:
+    """A samples message's ``seq`` (None when absent), for a message of ``rows`` rows.
+
+    Raises :class:`WireError` ``bad_payload`` (not a non-negative integer) or
+    ``bad_seq`` (``seq + rows`` past :data:`MAX_SEQ`).
+    """
+    if seq is None:
+        return None
+    if type(seq) is not int or seq < 0:          # bool is not int here
         raise WireError("bad_payload", "seq must be a non-negative integer")
-    return pub, seq
+    if seq + rows > MAX_SEQ:
+        raise WireError("bad_seq", f"seq {seq} + {rows} rows exceeds MAX_SEQ = 2**53 "
+                                   f"({MAX_SEQ})")
+    return seq
+
+
+def check_pub(pub: Any) -> str | None:
+    """A samples message's ``pub`` (None when absent): a string of <= MAX_PUB_LENGTH."""
+    if pub is None:
+        return None
+    if type(pub) is not str:
+        raise WireError("bad_payload", "pub must be a string")
+    if len(pub) > MAX_PUB_LENGTH:
+        raise WireError("bad_payload", f"pub of {len(pub)} characters exceeds "
+                                       f"MAX_PUB_LENGTH = {MAX_PUB_LENGTH}")
+    return pub
+
+
+def check_pub_seq(pub: Any, seq: Any, rows: int = 0) -> tuple[str | None, int | None]:
+    """:func:`check_pub` and :func:`check_seq` together."""
+    return check_pub(pub), check_seq(seq, rows)
+
+
+def check_rows(rows: Any, max_rows: int, max_cols: int) -> tuple[int, int]:
+    """Shape and value types of the ``rows`` form, before numpy sees it -> (rows, cols)."""
+    if type(rows) is not list:
+        raise WireError("bad_shape", "rows must be a list of lists")
+    if len(rows) > max_rows:
+        raise WireError("too_many_rows", f"{len(rows)} rows in one message exceeds {max_rows}")
+    if not rows:
+        return 0, 0
+    first = rows[0]
+    if type(first) is not list:
+        raise WireError("bad_shape", "rows must be a list of equal-length lists of numbers")
+    cols = len(first)
+    if cols > max_cols:
+        raise WireError("bad_shape", f"{cols} columns exceeds {max_cols}")
+    for row in rows:
+        if type(row) is not list or len(row) != cols:
+            raise WireError("bad_shape", "rows must be a list of equal-length lists of numbers")
+        if not _NUMBER_TYPES.issuperset(map(type, row)):
+            bad = next(x for x in row if type(x) not in _NUMBER_TYPES)
+            raise WireError("bad_shape", f"rows must hold numbers only, got {_kind(bad)}")
+    return len(rows), cols
+
+
+def _kind(value: Any) -> str:
+    return "a boolean" if isinstance(value, bool) else f"a {type(value).__name__} {value!r:.40}"
 
 
 def parse_samples(payload: bytes, max_rows: int = MAX_ROWS_DEFAULT,
@@ -109,7 +182,13 @@ def parse_samples(payload: bytes, max_rows: int = MAX_ROWS_DEFAULT,
     here; the ``rows`` form is converted to a float64 array.
     """
     try:
-        msg = msgpack.unpackb(payload, raw=False, strict_map_key=False)
+        msg = msgpack.unpackb(payload, raw=False, strict_map_key=False,
+                              max_array_len=max(max_rows, max_cols, 16))
+    except ValueError as exc:
+        if "max_array_len" in str(exc):
+            raise WireError("bad_shape", f"an array longer than max(rows={max_rows}, "
+                                         f"cols={max_cols}): {exc}") from None
+        raise WireError("bad_payload", f"not valid msgpack: {exc}") from None
     except Exception as exc:  # msgpack raises a zoo of types
         raise WireError("bad_payload", f"not valid msgpack: {exc}") from None
     # fast path: the raw form as the clients send it, every field well-formed (the
@@ -120,10 +199,11 @@ def parse_samples(payload: bytes, max_rows: int = MAX_ROWS_DEFAULT,
         pub = msg.get("pub")
         seq = msg.get("seq")
         if (type(data) is bytes and type(shape) is list and len(shape) == 2
-                and type(pub) is str and type(seq) is int and seq >= 0 and msg.get("v") == 1):
+                and type(pub) is str and len(pub) <= MAX_PUB_LENGTH
+                and type(seq) is int and seq >= 0 and msg.get("v") == 1):
             r, c = shape
             if (type(r) is int and type(c) is int and 0 <= r <= max_rows and 0 <= c <= max_cols
-                    and len(data) == 8 * r * c):
+                    and len(data) == 8 * r * c and seq + r <= MAX_SEQ):
                 return Samples(None, data, r, c, pub, seq)
     if type(msg) is not dict:
         raise WireError("bad_payload", "samples message must be a map")
@@ -144,20 +224,17 @@ def parse_samples(payload: bytes, max_rows: int = MAX_ROWS_DEFAULT,
             raise WireError("bad_shape", f"{c} columns exceeds {max_cols}")
         if len(data) != 8 * r * c:
             raise WireError("bad_shape", f"{len(data)} bytes do not hold a {r}x{c} float64 array")
+        check_seq(seq, r)
         return Samples(None, data, r, c, pub, seq)
     if "rows" in msg:
         rows = msg["rows"]
-        if not isinstance(rows, list):
-            raise WireError("bad_shape", "rows must be a list of lists")
-        if len(rows) > max_rows:
-            raise WireError("too_many_rows", f"{len(rows)} rows in one message exceeds {max_rows}")
+        r, c = check_rows(rows, max_rows, max_cols)
+        check_seq(seq, r)
         try:
-            arr = np.array(rows, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
+            arr = np.array(rows, dtype=np.float64).reshape(r, c)
+        except (TypeError, ValueError, OverflowError) as exc:
             raise WireError("bad_shape", f"rows are not a numeric matrix: {exc}") from None
-        if arr.ndim != 2:
-            raise WireError("bad_shape", "rows must be a list of equal-length lists of numbers")
-        return Samples(arr, None, arr.shape[0], arr.shape[1], pub, seq)
+        return Samples(arr, None, r, c, pub, seq)
     raise WireError("bad_payload", "samples message needs 'data'+'shape' or 'rows'")
 
 
