@@ -3,6 +3,13 @@
 The same publisher processes and pattern as the service phase, pointed at a
 count-only zenoh subscriber (:mod:`._sink`) on a free loopback port instead of
 the daemon; ``ratio`` = the service's accounted rate / the sink's received rate.
+
+With ``--query-rate``, the sink also runs a raw zenoh queryable on the run's
+query key that answers with the daemon's own replies (captured just before
+the baseline phase), and the same query process, at the same rate and for the
+same time, queries it while the baseline publishers publish:
+``baseline_query_latency_ms`` is the raw zenoh figure of the same run, and
+``query_p99_ratio`` = the service's query p99 / the raw one.
 """
 
 from __future__ import annotations
@@ -13,7 +20,9 @@ from collections.abc import Callable
 from typing import Any
 
 from ._daemon import free_port
+from ._latency import LatencyHistogram
 from ._publisher import publisher_main
+from ._query import query_main
 from ._setup import LoadgenError
 from ._sink import sink_main
 from ._workers import Pool
@@ -30,24 +39,38 @@ class Baseline:
     """
 
     def __init__(self, a: argparse.Namespace,
-                 make_specs: Callable[[str, str], list[dict[str, Any]]]) -> None:
+                 make_specs: Callable[[str, str], list[dict[str, Any]]],
+                 query_spec: Callable[[str], dict[str, Any] | None] | None = None) -> None:
         self.a = a
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.specs = make_specs(endpoint, "b")
+        self.query_spec = query_spec(endpoint) if query_spec is not None else None
         wait_go = 2 * a.duration + a.drain_timeout + a.final_wait + 300.0
         for spec in self.specs:
             spec["go_timeout"] = wait_go
+        sink_spec: dict[str, Any] = {"endpoint": endpoint, "prefix": a.prefix,
+                                     "lifetime": wait_go + 600.0}
+        if self.query_spec is not None:
+            self.query_spec["go_timeout"] = wait_go
+            sink_spec["query_key"] = self.query_spec["key"]
         self.sink_pool = Pool(0)
-        self.sink = self.sink_pool.start("sink", sink_main, {"endpoint": endpoint,
-                                                             "prefix": a.prefix,
-                                                             "lifetime": wait_go + 600.0},
-                                         with_progress=False)
-        self.pool = Pool(len(self.specs))
+        self.sink = self.sink_pool.start("sink", sink_main, sink_spec, with_progress=False)
+        self.pool = Pool(len(self.specs) + (self.query_spec is not None))
+        self.querier: Any = None
 
     def start_publishers(self) -> None:
         self.sink_pool.ready(timeout=60.0)       # publishers in client mode need it listening
         for k, spec in enumerate(self.specs):
             self.pool.start(f"baseline-{k}", publisher_main, spec)
+        if self.query_spec is not None:
+            self.querier = self.pool.start("baseline-querier", query_main, self.query_spec)
+
+    n_served = 0
+
+    def serve(self, replies: list[tuple[str, bytes]]) -> None:
+        """Give the raw queryable the replies it answers with (the daemon's, captured)."""
+        self.sink.send("serve", replies)
+        self.n_served = int(self.sink.expect("serving", 30.0)[1])
 
     def run(self, progress: Any, tick: Tick, service_rate: float) -> dict[str, Any]:
         """Publish for ``--duration``, count what the sink received; -> the baseline fields."""
@@ -58,12 +81,24 @@ class Baseline:
         if unmatched:
             raise LoadgenError(f"{unmatched} baseline publishers never matched the sink")
         progress.note("baseline: the same publishers against a count-only zenoh subscriber ...")
-        pubs = list(pool.workers)
+        pubs = [w for w in pool.workers if w is not self.querier]
         t0 = time.monotonic() + 0.2
         pool.go(t0, t0 + a.duration)
         pool.collect(pubs, timeout=a.duration + 60.0,
                      tick=lambda: tick(pool, t0, "raw ", len(pubs)))
         progress.finish()
+        queries: dict[str, Any] = {}
+        if self.querier is not None:
+            pool.collect([self.querier], timeout=a.timeout + 30.0)
+            res = self.querier.result or {}
+            queries = dict(
+                baseline_query_latency_ms=LatencyHistogram.decode(res.get("latency") or {})
+                .summary(),
+                baseline_query_service_ms=LatencyHistogram.decode(res.get("service") or {})
+                .summary(),
+                baseline_queries=res.get("queries"),
+                baseline_query_incomplete=res.get("incomplete"),
+                baseline_replies_served=self.n_served)
         results = [w.result for w in pubs if w.result]
         sent = sum(r["sent_messages"] for r in results)
         t_last = max(r["t_last"] for r in results)
@@ -82,7 +117,7 @@ class Baseline:
             baseline_sent_messages=sent, baseline_received_messages=received,
             baseline_lost_messages=sent - received,
             baseline_sent_messages_per_s=sent / max(t_last - t0, 1e-9),
-            ratio=service_rate / base if base else None)
+            ratio=service_rate / base if base else None, **queries)
 
     def close(self) -> None:
         self.pool.close()

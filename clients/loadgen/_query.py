@@ -3,9 +3,14 @@
 Runs in its own process so that its timings do not include the load
 generator's own GIL contention. One ``Querier`` (``declare_querier``,
 ``ConsolidationMode.NONE``) on either one session's ``@estimate`` key or a
-wildcard over every session of the run; a query's latency runs from the
-``get`` call to the end of its reply stream (every reply received). A query
-that got fewer OK replies than expected counts as ``incomplete``.
+wildcard over every session of the run. Query ``n`` is due at ``t0 + n /
+rate``; its latency runs from that intended send time to the end of its reply
+stream (every reply received), so a stall shows in every query it delays
+(:func:`._latency.run_schedule`); the time from the actual ``get`` call is
+reported beside it as the service time. Both go into HDR histograms: no sample
+is dropped. A query that got fewer OK replies than expected counts as
+``incomplete``; queries the schedule called for but that were not sent by
+the deadline count as ``missed``.
 
 Pipe protocol as in the publisher processes (:mod:`._publisher`).
 """
@@ -18,7 +23,7 @@ from typing import Any
 
 import zenoh
 
-from ._stats import Decimator
+from ._latency import LatencyHistogram, queries_due, run_schedule
 from ._workers import open_session
 
 WARMUP_QUERIES = 5
@@ -55,36 +60,29 @@ def query_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: int 
         rate = float(spec["rate"])
         expected = int(spec["expected"])
         max_queries = int(spec.get("max_queries", 10_000_000))
-        lat = Decimator(int(spec.get("record_cap", 200_000)))
-        mono = time.monotonic
-        perf = time.perf_counter
-        n = incomplete = errors = 0
-        now = mono()
-        while now < t0:
-            time.sleep(min(t0 - now, 0.01))
-            now = mono()
-        while n < max_queries:
-            now = mono()
-            if now >= deadline:
-                break
-            due = t0 + n / rate
-            if now < due:
-                time.sleep(min(due - now, 0.05))
-                continue
-            a = perf()
-            ok, err = _one(querier, params)
-            dt = perf() - a
-            n += 1
-            if lat.offer():
-                lat.add(dt)
+        latency, service = LatencyHistogram(), LatencyHistogram()
+        counts = {"incomplete": 0, "errors": 0}
+
+        def on_result(n: int, result: tuple[int, int]) -> None:
+            ok, err = result
             if err:
-                errors += 1
+                counts["errors"] += 1
             if ok < expected:
-                incomplete += 1
+                counts["incomplete"] += 1
             if progress is not None:
                 progress[slot] = n
-        conn.send(("done", {"queries": n, "incomplete": incomplete, "errors": errors,
-                            "latencies": lat.items}))
+
+        now = time.monotonic()
+        while now < t0:
+            time.sleep(min(t0 - now, 0.01))
+            now = time.monotonic()
+        n = run_schedule(lambda: _one(querier, params), rate=rate, t0=t0, deadline=deadline,
+                         max_queries=max_queries, clock=time.monotonic, sleep=time.sleep,
+                         latency=latency, service=service, on_result=on_result)
+        conn.send(("done", {"queries": n, "incomplete": counts["incomplete"],
+                            "errors": counts["errors"],
+                            "missed": max(0, queries_due(rate, t0, deadline, max_queries) - n),
+                            "latency": latency.encode(), "service": service.encode()}))
         if conn.poll(float(spec.get("close_timeout", 300.0))):
             conn.recv()
     except Exception:

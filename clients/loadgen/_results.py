@@ -69,3 +69,42 @@ def ingest_figures(c0: dict[str, Any] | None, c1: dict[str, Any] | None) -> dict
         daemon_messages_per_pass=msgs / passes if passes > 0 else None,
         daemon_backpressure_waits=c1.get("backpressure_waits", 0)
         - c0.get("backpressure_waits", 0))
+
+
+Reading = tuple[float, int, int, int]          # (time, samples, messages, backpressure waits)
+
+
+def steady_window(t0: float, duration: float) -> tuple[float, float]:
+    """The steady part of the publishing window: after a warm-up of 10 % (0.5-10 s)."""
+    warm = min(max(0.1 * duration, 0.5), 10.0, 0.5 * duration)
+    return t0 + warm, t0 + duration
+
+
+def held_figures(readings: list[Reading], t0: float, duration: float,
+                 rate: float) -> dict[str, Any]:
+    """The rate the daemon held, from its own counters read during the load.
+
+    ``readings``: the daemon status's ``counters.samples`` (accepted rows),
+    ``counters.messages`` and ``ingest.backpressure_waits`` with the time of
+    each reading. Over the steady window (:func:`steady_window`): the first
+    reading at or after its start to the last one at or before its end
+    (falling back to the first and last readings when fewer than two fall
+    inside). ``held_fraction`` = held messages/s / the asked ``rate``.
+    """
+    out: dict[str, Any] = dict(held_samples_per_s=None, held_messages_per_s=None,
+                               held_fraction=None, held_window_seconds=None,
+                               held_backpressure_waits=None, held_readings=len(readings))
+    start, end = steady_window(t0, duration)
+    inside = [r for r in readings if start <= r[0] <= end + 0.05]
+    pick = inside if len(inside) >= 2 else readings
+    if len(pick) < 2:
+        return out
+    a, b = pick[0], pick[-1]
+    dt = b[0] - a[0]
+    if dt <= 0:
+        return out
+    out.update(held_samples_per_s=(b[1] - a[1]) / dt, held_messages_per_s=(b[2] - a[2]) / dt,
+               held_window_seconds=dt, held_backpressure_waits=b[3] - a[3])
+    if rate > 0:
+        out["held_fraction"] = out["held_messages_per_s"] / rate
+    return out

@@ -33,9 +33,17 @@ from frisch.clients import Client, FrischError
 from ._args import validate
 from ._baseline import Baseline
 from ._daemon import SpawnedDaemon, connect, find_pid
+from ._latency import LatencyHistogram
 from ._publisher import make_data, publisher_main, ring_rows
 from ._query import query_main
-from ._results import count_accounted, drain_figures, ingest_figures, publish_figures
+from ._results import (
+    Reading,
+    count_accounted,
+    drain_figures,
+    held_figures,
+    ingest_figures,
+    publish_figures,
+)
 from ._setup import LoadgenError, assign, pipelined, resolve_config, session_names
 from ._stats import (
     CpuMeter,
@@ -48,6 +56,8 @@ from ._stats import (
 )
 from ._watch import Watchers
 from ._workers import Pool
+
+READING_INTERVAL = 0.5          # seconds between readings of the daemon's counters
 
 
 # ===================================================================== the run
@@ -89,12 +99,15 @@ class LoadGen:
             created = True
             if not a.create_only:
                 if a.baseline:
-                    self.baseline = Baseline(a, self._publisher_specs)
+                    self.baseline = Baseline(a, self._publisher_specs, self._query_spec)
                 self._load_phase()
                 if self.baseline is not None:
+                    if self.baseline.query_spec is not None:
+                        self.baseline.serve(self._capture_replies())
                     self.out.update(self.baseline.run(
                         self.progress, self._tick,
                         self.out.get("accounted_messages_per_s") or 0.0))
+                    self._query_ratio()
         finally:
             self.progress.finish()
             if self.baseline is not None:
@@ -118,7 +131,9 @@ class LoadGen:
             "load_average_before": load_average(),
             "messages_per_s": None, "samples_per_s": None, "sent_messages": 0,
             "sent_samples": 0, "accounted_samples": 0, "accounted_samples_per_s": None,
-            "lost": 0, "query_latency_ms": dict(empty), "update_latency_ms": dict(empty),
+            "lost": 0, "query_latency_ms": dict(empty), "query_service_ms": dict(empty),
+            "update_latency_ms": dict(empty),
+            "held_samples_per_s": None, "held_messages_per_s": None, "held_fraction": None,
             "daemon_cpu_percent": None, "daemon_rss_mb": None,
         }
 
@@ -194,6 +209,29 @@ class LoadGen:
             "data": make_data(a.kind, self.config, ring_rows(a.rows), a.seed + k),
         } for k, names in enumerate(groups)]
 
+    def _query_spec(self, endpoint: str) -> dict[str, Any] | None:
+        a = self.a
+        if a.query_rate <= 0:
+            return None
+        target = self.names[0] if a.query_target == "one" else f"{self.name_prefix}/**"
+        return {
+            "endpoint": endpoint, "zenoh_config": self.zconf if endpoint == self.endpoint else None,
+            "key": wire.channel_key(a.prefix, target, "estimate"),
+            "expected": 1 if a.query_target == "one" else len(self.names),
+            "rate": a.query_rate, "timeout": a.timeout,
+            "parameters": f"max_age={a.query_max_age:g}" if a.query_max_age else ""}
+
+    def _capture_replies(self) -> list[tuple[str, bytes]]:
+        """The daemon's replies to the run's query, as bytes, for the raw queryable."""
+        assert self.client is not None
+        spec = self._query_spec(self.endpoint)
+        assert spec is not None
+        out: list[tuple[str, bytes]] = []
+        for reply in self.client.z.get(spec["key"], timeout=max(self.a.timeout, 10.0)):
+            if reply.ok is not None:
+                out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+        return out
+
     def _tick(self, pool: Pool, t0: float, what: str, n_pub: int) -> None:
         now = time.monotonic()
         sent = sum(pool.progress[i] for i in range(n_pub))
@@ -205,6 +243,16 @@ class LoadGen:
         if queries:
             text += f"  {queries} queries"
         self.progress.update(el / self.a.duration, text)
+        if what == "load" and now - self._last_reading >= READING_INTERVAL:
+            self._read_status()
+
+    def _read_status(self) -> None:
+        """One reading of the daemon's counters for the held rate (see ``held_figures``)."""
+        self._last_reading = time.monotonic()
+        c = self._ingest_counters()
+        if c is not None:
+            self.readings.append((time.monotonic(), int(c.get("samples", 0)),
+                                  int(c.get("messages", 0)), int(c.get("backpressure_waits", 0))))
 
     def _load_phase(self) -> None:
         a = self.a
@@ -223,15 +271,9 @@ class LoadGen:
                 pubs = [pool.start(f"publisher-{k}", publisher_main, s)
                         for k, s in enumerate(specs)]
                 query = None
-                if a.query_rate > 0:
-                    target = self.names[0] if a.query_target == "one" else \
-                        f"{self.name_prefix}/**"
-                    query = pool.start("querier", query_main, {
-                        "endpoint": self.endpoint, "zenoh_config": self.zconf,
-                        "key": wire.channel_key(a.prefix, target, "estimate"),
-                        "expected": 1 if a.query_target == "one" else len(self.names),
-                        "rate": a.query_rate, "timeout": a.timeout,
-                        "parameters": f"max_age={a.query_max_age:g}" if a.query_max_age else ""})
+                spec = self._query_spec(self.endpoint)
+                if spec is not None:
+                    query = pool.start("querier", query_main, spec)
                 if self.baseline is not None:
                     self.baseline.start_publishers()
                 pool.ready(timeout=120.0)
@@ -245,10 +287,14 @@ class LoadGen:
                 pool.go(t0, deadline)
                 time.sleep(max(0.0, t0 - time.monotonic()))
                 meter.start()
+                self.readings: list[Reading] = []
+                self._last_reading = 0.0
                 ingest0 = self._ingest_counters()
                 pool.collect(pubs, timeout=a.duration + 60.0,
                              tick=lambda: self._tick(pool, t0, "load", len(pubs)))
                 self.progress.finish()
+                self._read_status()
+                self.out.update(held_figures(self.readings, t0, a.duration, a.rate))
                 self.expected, self.records, figures = publish_figures(
                     [w.result for w in pubs if w.result], t0, a.rows)
                 self.out.update(figures)
@@ -274,7 +320,8 @@ class LoadGen:
             for st in self.client.request(wire.daemon_key(self.a.prefix, str(self.daemon_id),
                                                           "status"), timeout=self.a.timeout):
                 if isinstance(st.get("ingest"), dict):
-                    return {"messages": st["counters"]["messages"], **st["ingest"]}
+                    return {"messages": st["counters"]["messages"],
+                            "samples": st["counters"].get("samples", 0), **st["ingest"]}
         except (FrischError, KeyError, TypeError):
             pass
         return None
@@ -314,12 +361,23 @@ class LoadGen:
         self.out.update(drain_figures(stats, sent, accounted, t0, t_drained, a.rows,
                                       self.out["publish_seconds"]))
 
-    def _query_figures(self, res: dict[str, Any]) -> None:
-        lat = res.get("latencies", [])
+    def _query_figures(self, res: dict[str, Any], prefix: str = "") -> None:
+        lat = LatencyHistogram.decode(res.get("latency") or {})
+        svc = LatencyHistogram.decode(res.get("service") or {})
         n = res.get("queries", 0)
-        self.out.update(query_latency_ms=latency_summary(lat), queries=n,
-                        queries_per_s=n / self.a.duration, query_incomplete=res.get("incomplete"),
-                        query_errors=res.get("errors"))
+        self.out.update({
+            f"{prefix}query_latency_ms": lat.summary(),
+            f"{prefix}query_service_ms": svc.summary(), f"{prefix}queries": n,
+            f"{prefix}queries_per_s": n / self.a.duration,
+            f"{prefix}query_incomplete": res.get("incomplete"),
+            f"{prefix}query_errors": res.get("errors"),
+            f"{prefix}queries_missed": res.get("missed")})
+
+    def _query_ratio(self) -> None:
+        q = (self.out.get("query_latency_ms") or {}).get("p99")
+        b = (self.out.get("baseline_query_latency_ms") or {}).get("p99")
+        if q is not None and b:
+            self.out["query_p99_ratio"] = q / b
 
     def _update_figures(self, watchers: Watchers, results: list[dict[str, Any]]) -> None:
         # the daemon publishes a session's estimate within its publish interval of the last
