@@ -25,6 +25,7 @@ from ._args import (
     validate,
 )
 from ._daemon import SpawnedDaemon, free_port
+from ._latency import LatencyHistogram, queries_due, run_schedule
 from ._publisher import PayloadRing, make_data, ring_rows
 from ._report import LATENCY_KEYS, finite_or_none, render_report
 from ._run import LoadGen
@@ -41,6 +42,7 @@ __all__ = [
     "MAX_SESSIONS",
     "MAX_WATCHERS",
     "Decimator",
+    "LatencyHistogram",
     "LoadGen",
     "LoadgenError",
     "PayloadRing",
@@ -56,9 +58,11 @@ __all__ = [
     "make_data",
     "match_update_latency",
     "pipelined",
+    "queries_due",
     "render_report",
     "resolve_config",
     "ring_rows",
+    "run_schedule",
     "session_names",
     "validate",
 ]
