@@ -14,13 +14,45 @@ from frisch.clients.loadgen import (
     add_arguments,
     finite_or_none,
     render_report,
+    render_scenario,
+    run_scenario,
+    scenario_list,
+    scenario_result,
 )
 
 from ._common import parse_set
 
 
+def cmd_scenario(args: argparse.Namespace) -> int:
+    """``--scenario NAME``: exit 0 when every target is met, 1 when one is missed."""
+    if args.scenario == "list":
+        print(scenario_list())
+        return 0
+
+    def run(ns: argparse.Namespace, overrides: dict[str, Any]) -> dict[str, Any]:
+        r = LoadGen(ns, overrides).run()
+        return {k: finite_or_none(v) for k, v in r.items()}
+
+    def note(text: str) -> None:
+        if not args.json:
+            print(text, file=sys.stderr, flush=True)
+
+    try:
+        res = scenario_result(run_scenario(args, parse_set, run, note))
+    except (LoadgenError, WorkerError, RuntimeError, TimeoutError) as exc:
+        print(f"frisch loadgen: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(render_scenario(res))
+    return 0 if res["passed"] else 1
+
+
 def cmd_loadgen(args: argparse.Namespace) -> int:
     """Exit 0; 1 when rows were lost; 2 when the run could not be made."""
+    if args.scenario:
+        return cmd_scenario(args)
     try:
         result = LoadGen(args, parse_set(args.set)).run()
     except (LoadgenError, WorkerError, RuntimeError, TimeoutError) as exc:

@@ -29,6 +29,15 @@ from ._latency import LatencyHistogram, queries_due, run_schedule
 from ._publisher import PayloadRing, make_data, ring_rows
 from ._report import LATENCY_KEYS, finite_or_none, render_report
 from ._run import LoadGen
+from ._scenarios import (
+    SCENARIOS,
+    Scenario,
+    preset_namespace,
+    render_scenario,
+    run_scenario,
+    scenario_list,
+    scenario_result,
+)
 from ._setup import LoadgenError, assign, pipelined, resolve_config, session_names
 from ._stats import Decimator, ProcProbe, latency_summary, match_update_latency
 from ._watch import MAX_ARRIVALS, Watchers
@@ -36,6 +45,7 @@ from ._workers import WorkerError
 
 __all__ = [
     "LATENCY_KEYS",
+    "SCENARIOS",
     "MAX_ARRIVALS",
     "MAX_DURATION",
     "MAX_PUBLISHERS",
@@ -47,6 +57,7 @@ __all__ = [
     "LoadgenError",
     "PayloadRing",
     "ProcProbe",
+    "Scenario",
     "SpawnedDaemon",
     "Watchers",
     "WorkerError",
@@ -58,11 +69,16 @@ __all__ = [
     "make_data",
     "match_update_latency",
     "pipelined",
+    "preset_namespace",
     "queries_due",
     "render_report",
+    "render_scenario",
     "resolve_config",
     "ring_rows",
+    "run_scenario",
     "run_schedule",
+    "scenario_list",
+    "scenario_result",
     "session_names",
     "validate",
 ]

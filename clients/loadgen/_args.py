@@ -8,6 +8,7 @@ run starts anything.
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 from ._setup import LoadgenError
 
@@ -36,8 +37,38 @@ def validate(a: argparse.Namespace) -> None:
             raise LoadgenError(message)
 
 
+def given_flags(a: argparse.Namespace) -> set[str]:
+    """The ``dest`` of every loadgen flag given on the command line (not defaulted)."""
+    return set(getattr(a, "given_flags", None) or ())
+
+
+def _track_given(actions: list[argparse.Action]) -> None:
+    """Make each action note its ``dest`` in ``namespace.given_flags`` when it is used,
+    so that ``--scenario`` can tell a flag given as its default from one not given."""
+    for action in actions:
+        base = type(action)
+
+        class Tracked(base):  # type: ignore[valid-type, misc]
+            def __call__(self, parser: Any, namespace: Any, values: Any,
+                         option_string: Any = None) -> None:
+                given = getattr(namespace, "given_flags", None)
+                if given is None:
+                    given = set()
+                    namespace.given_flags = given
+                given.add(self.dest)
+                super().__call__(parser, namespace, values, option_string)
+
+        Tracked.__name__ = f"Tracked{base.__name__}"
+        action.__class__ = Tracked
+
+
 def add_arguments(s: argparse.ArgumentParser) -> None:
     """The flags of ``frisch loadgen`` on its subparser ``s``."""
+    before = list(s._actions)
+    s.add_argument("--scenario", default=None, metavar="NAME",
+                   help="run a named preset of issue 12's targets and print each target "
+                        "beside the measured figure; flags given override the preset's "
+                        "values ('--scenario list' lists them)")
     s.add_argument("--sessions", type=int, default=10, help="sessions to create (10)")
     s.add_argument("--kind", default="bbrf", help="estimator kind (bbrf)")
     s.add_argument("--set", action="append", metavar="KEY=VALUE",
@@ -82,3 +113,5 @@ def add_arguments(s: argparse.ArgumentParser) -> None:
                    help="leave the sessions on a running daemon (default: delete them)")
     s.add_argument("--seed", type=int, default=0, help="synthetic data seed (0)")
     s.add_argument("--json", action="store_true", help="one JSON object instead of the table")
+    s.set_defaults(given_flags=None)
+    _track_given([x for x in s._actions if x not in before])
