@@ -4,10 +4,12 @@ The same publisher processes and pattern as the service phase, pointed at a
 count-only zenoh subscriber (:mod:`._sink`) on a free loopback port instead of
 the daemon; ``ratio`` = the service's accounted rate / the sink's received rate.
 
-With ``--query-rate``, the sink also runs a raw zenoh queryable on the run's
-query key that answers with the daemon's own replies (captured just before
-the baseline phase), and the same query process, at the same rate and for the
-same time, queries it while the baseline publishers publish:
+With ``--query-rate``, a second process (:mod:`._sink` without its
+subscriber) runs a raw zenoh queryable on the run's query key that answers
+with the daemon's own replies (captured just before the baseline phase), and
+the same query process, at the same rate and for the same time, queries it
+while the baseline publishers publish to the sink (so the machine carries the
+same publishing load, but the raw queryable does not ingest it):
 ``baseline_query_latency_ms`` is the raw zenoh figure of the same run, and
 ``query_p99_ratio`` = the service's query p99 / the raw one.
 """
@@ -44,17 +46,21 @@ class Baseline:
         self.a = a
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.specs = make_specs(endpoint, "b")
-        self.query_spec = query_spec(endpoint) if query_spec is not None else None
+        q_endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.query_spec = query_spec(q_endpoint) if query_spec is not None else None
         wait_go = 2 * a.duration + a.drain_timeout + a.final_wait + 300.0
         for spec in self.specs:
             spec["go_timeout"] = wait_go
-        sink_spec: dict[str, Any] = {"endpoint": endpoint, "prefix": a.prefix,
-                                     "lifetime": wait_go + 600.0}
+        self.sink_pool = Pool(0)
+        self.sink = self.sink_pool.start("sink", sink_main, {
+            "endpoint": endpoint, "prefix": a.prefix, "lifetime": wait_go + 600.0},
+            with_progress=False)
+        self.queryable: Any = None
         if self.query_spec is not None:
             self.query_spec["go_timeout"] = wait_go
-            sink_spec["query_key"] = self.query_spec["key"]
-        self.sink_pool = Pool(0)
-        self.sink = self.sink_pool.start("sink", sink_main, sink_spec, with_progress=False)
+            self.queryable = self.sink_pool.start("raw-queryable", sink_main, {
+                "endpoint": q_endpoint, "prefix": a.prefix, "lifetime": wait_go + 600.0,
+                "subscribe": False, "query_key": self.query_spec["key"]}, with_progress=False)
         self.pool = Pool(len(self.specs) + (self.query_spec is not None))
         self.querier: Any = None
 
@@ -69,8 +75,8 @@ class Baseline:
 
     def serve(self, replies: list[tuple[str, bytes]]) -> None:
         """Give the raw queryable the replies it answers with (the daemon's, captured)."""
-        self.sink.send("serve", replies)
-        self.n_served = int(self.sink.expect("serving", 30.0)[1])
+        self.queryable.send("serve", replies)
+        self.n_served = int(self.queryable.expect("serving", 30.0)[1])
 
     def run(self, progress: Any, tick: Tick, service_rate: float) -> dict[str, Any]:
         """Publish for ``--duration``, count what the sink received; -> the baseline fields."""

@@ -6,7 +6,8 @@ counts, and answers ``("count",)`` on its pipe with the number of messages
 received so far. This is the raw zenoh-python figure the service is compared
 with: same publishers, same pattern, same machine, same run.
 
-With ``spec["query_key"]`` it also declares one queryable on that key
+With ``spec["query_key"]`` (and ``spec["subscribe"]`` false: the raw
+queryable process of the baseline) it declares one queryable on that key
 expression, the raw analogue of the daemon's estimate queryable: it answers
 every query with the ``(key, payload)`` replies it was given by a
 ``("serve", replies)`` message (the daemon's own replies, captured), one
@@ -34,8 +35,10 @@ def sink_main(conn: Any, spec: dict[str, Any]) -> None:
         def on_sample(_sample: Any) -> None:
             count[0] += 1
 
-        sub = session.declare_subscriber(wire.channel_key(spec["prefix"], "**", "samples"),
-                                         on_sample)
+        sub = None
+        if spec.get("subscribe", True):
+            sub = session.declare_subscriber(wire.channel_key(spec["prefix"], "**", "samples"),
+                                             on_sample)
         replies: list[tuple[str, bytes]] = []
         queryable = None
         if spec.get("query_key"):
@@ -58,7 +61,8 @@ def sink_main(conn: Any, spec: dict[str, Any]) -> None:
                 conn.send(("serving", len(replies)))
             elif msg[0] == "close":
                 break
-        sub.undeclare()
+        if sub is not None:
+            sub.undeclare()
         if queryable is not None:
             queryable.undeclare()
     except Exception:
