@@ -1,144 +1,135 @@
 #!/usr/bin/env python
-"""Measure the service floors with ``frisch loadgen --spawn-daemon`` and print a table.
+"""Run the service's target scenarios (``frisch loadgen --scenario``) and print their table.
 
-    .venv/bin/python scripts/profile_floors.py [--repeat 3] [--duration 5] [--json FILE]
+    .venv/bin/python scripts/profile_floors.py [--repeat 3] [--duration S]
+        [--monitoring-duration 30] [--only NAME,...] [--json FILE] [--markdown docs/figures.md]
 
-Every scenario runs ``--repeat`` times against a fresh daemon; the run with
-the median primary figure is reported, with the raw-zenoh baseline of the
-same run where it has one. The query-latency scenario ingests at half the
-1-row maximum measured just before it. The machine's load average is
-printed with each row: other work on the 2 cores moves every figure.
+Every scenario is a preset of ``frisch loadgen --scenario NAME`` (issue 12's
+Targets table; ``frisch loadgen --scenario list``), run ``--repeat`` times,
+each run against a fresh spawned daemon. Per figure, the run with the median
+value of the scenario's first target is reported, with the raw zenoh figure
+of that same run, and every run's value in the last column. ``--duration``
+overrides every preset's duration (``monitoring`` gets
+``--monitoring-duration``, default 30 s instead of the preset's 120 s).
+``--markdown FILE`` rewrites the generated section of FILE (between the
+``<!-- begin generated: floors -->`` and ``<!-- end generated: floors -->``
+markers) with the table, the command and the date.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime as dt
 import json
+import os
 import statistics
 import subprocess
 import sys
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 FRISCH = str(Path(sys.executable).parent / "frisch")
+BEGIN, END = "<!-- begin generated: floors -->", "<!-- end generated: floors -->"
+ORDER = ("monitoring", "query-half-load", "wildcard-busy", "wildcard-idle", "ingest-1row",
+         "ingest-batched", "sessions-10k")
 
 
-def loadgen(args: list[str], timeout: float = 900.0) -> dict[str, Any]:
-    cmd = [FRISCH, "loadgen", "--spawn-daemon", "--json", *args]
+def scenario(name: str, extra: list[str], timeout: float = 1200.0) -> dict[str, Any]:
+    cmd = [FRISCH, "loadgen", "--scenario", name, "--spawn-daemon", "--json", *extra]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     if proc.returncode not in (0, 1) or not proc.stdout.strip():
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stderr[-2000:]}")
     return json.loads(proc.stdout)
 
 
-def median_run(args: list[str], key: Callable[[dict[str, Any]], float], repeat: int
-               ) -> tuple[dict[str, Any], list[float]]:
+def runs_of(name: str, extra: list[str], repeat: int) -> list[dict[str, Any]]:
     runs: list[dict[str, Any]] = []
     failures = 0
     while len(runs) < repeat:
         try:
-            runs.append(loadgen(args))
+            runs.append(scenario(name, extra))
         except (RuntimeError, subprocess.TimeoutExpired, json.JSONDecodeError) as exc:
             failures += 1
-            print(f"  run failed ({failures}): {str(exc)[-300:]}", file=sys.stderr)
+            print(f"  {name}: run failed ({failures}): {str(exc)[-300:]}", file=sys.stderr)
             if failures > repeat:
                 raise
-    values = [key(r) for r in runs]
-    med = statistics.median_low(values)
-    return runs[values.index(med)], values
+        r = runs[-1] if runs else None
+        if r is not None:
+            first = r["checks"][0]
+            print(f"  {name} run {len(runs)}: {first['check']} {first['measured']} "
+                  f"(target {first['target']})", file=sys.stderr, flush=True)
+    return runs
 
 
-def p99(name: str) -> Callable[[dict[str, Any]], float]:
-    return lambda r: float(r[name]["p99"] or float("nan"))
+def median_index(runs: list[dict[str, Any]]) -> int:
+    values = [r["checks"][0]["value"] for r in runs]
+    finite = [v for v in values if isinstance(v, (int, float))]
+    if not finite:
+        return 0
+    return values.index(statistics.median_low(finite))
+
+
+def table(results: dict[str, list[dict[str, Any]]]) -> list[str]:
+    lines = ["| scenario | figure | target | measured (median run) | raw zenoh, same run | "
+             "pass/miss | runs |", "|---|---|---|---|---|---|---|"]
+    for name, runs in results.items():
+        k = median_index(runs)
+        chosen = runs[k]
+        for i, c in enumerate(chosen["checks"]):
+            label = c["check"] if not c["variant"] or c["check"].startswith(c["variant"]) \
+                else f"{c['variant']}: {c['check']}"
+            mark = "–" if c["info"] else ("pass" if c["pass"] else "**miss**")
+            every = ", ".join(r["checks"][i]["measured"] for r in runs)
+            passes = [r["checks"][i]["pass"] for r in runs]
+            if not c["info"] and len(runs) > 1:
+                every += f" ({sum(bool(p) for p in passes)}/{len(runs)} pass)"
+            lines.append(f"| `{name}` | {label} | {c['target']} | {c['measured']} | "
+                         f"{c['raw']} | {mark} | {every} |")
+    return lines
+
+
+def write_markdown(path: Path, lines: list[str], command: str, load: list[str]) -> None:
+    text = path.read_text(encoding="utf-8")
+    if BEGIN not in text or END not in text:
+        raise SystemExit(f"{path}: no {BEGIN} ... {END} markers")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    today = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    body = [BEGIN, "",
+            f"Command: `{command}` ({today}; load average before each scenario: "
+            f"{', '.join(load)}). Generated by the script: do not edit by hand.", "",
+            *lines, "", END]
+    path.write_text(head + "\n".join(body) + tail, encoding="utf-8")
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeat", type=int, default=3)
-    p.add_argument("--duration", type=float, default=5.0)
-    p.add_argument("--json", metavar="FILE", help="also write every chosen run here")
+    p.add_argument("--duration", type=float, default=None,
+                   help="override every preset's duration (seconds)")
+    p.add_argument("--monitoring-duration", type=float, default=30.0)
+    p.add_argument("--only", default=None, help="comma-separated scenario names")
+    p.add_argument("--json", metavar="FILE", help="also write every run here")
+    p.add_argument("--markdown", metavar="FILE", help="rewrite FILE's generated section")
     a = p.parse_args()
-    d = ["--duration", str(a.duration)]
-    rows: list[tuple[str, str, str, str, str, str]] = []
-    chosen: dict[str, Any] = {}
-
-    def add(name: str, floor: str, measured: str, raw: str, ok: bool, r: dict[str, Any],
-            values: list[float]) -> None:
-        runs = ", ".join(f"{x:.4g}" for x in values)
-        rows.append((name, floor, measured, raw, "yes" if ok else "NO",
-                     f"{r.get('load_average_before')} runs={runs}"))
-        chosen[name] = r
-        print(f"  {name}: {measured} (raw {raw}) -> {'met' if ok else 'NOT met'}",
-              file=sys.stderr, flush=True)
-
-    # 1. ingest, 1-row messages
-    r, v = median_run(["--sessions", "1", "--rows", "1", "--watchers", "0", "--baseline", *d],
-                      lambda r: r["accounted_messages_per_s"], a.repeat)
-    max_rate = r["accounted_messages_per_s"]
-    add("ingest 1-row msgs, 0 loss", ">= 100000 msg/s", f"{max_rate:,.0f} msg/s, lost {r['lost']}",
-        f"{r['baseline_messages_per_s']:,.0f} msg/s (ratio {r['ratio']:.2f})",
-        max_rate >= 100_000 and r["lost"] == 0, r, v)
-
-    # 2. ingest, 100-row messages into 100 bbrf sessions
-    r, v = median_run(["--sessions", "100", "--kind", "bbrf", "--set", "n=3", "--set", "m=20",
-                       "--rows", "100", "--watchers", "0", "--baseline", *d],
-                      lambda r: r["accounted_samples_per_s"], a.repeat)
-    sps = r["accounted_samples_per_s"]
-    add("ingest 100-row msgs, 100 bbrf (n=3, m=20)", ">= 1000000 samples/s",
-        f"{sps:,.0f} samples/s, lost {r['lost']}",
-        f"{r['baseline_samples_per_s']:,.0f} samples/s (ratio {r['ratio']:.2f})",
-        sps >= 1_000_000 and r["lost"] == 0, r, v)
-
-    # 3. query latency at half the maximum 1-row ingest
-    half = max(1.0, max_rate / 2)
-    r, v = median_run(["--sessions", "1", "--rows", "1", "--rate", f"{half:.0f}",
-                       "--query-rate", "200", "--watchers", "0", *d],
-                      p99("query_latency_ms"), a.repeat)
-    q = r["query_latency_ms"]
-    add(f"query one session while ingesting {half:,.0f} msg/s", "p99 <= 2 ms",
-        f"p50 {q['p50']:.2f} p99 {q['p99']:.2f} max {q['max']:.2f} ms", "-",
-        q["p99"] <= 2.0, r, v)
-
-    # 4. wildcard get over 1000 sessions: sessions fed slowly (0.1 msg/s each), then
-    #    (information) while every session changes twice a second
-    #    and (information) the same with ?max_age=0.5: replies the publisher already built
-    for rate, label, extra in (("100", "", []), ("2000", ", all 1000 changing 2x/s", []),
-                               ("2000", ", all 1000 changing 2x/s, max_age 0.5 s",
-                                ["--query-max-age", "0.5"])):
-        r, v = median_run(["--sessions", "1000", "--rows", "10", "--rate", rate,
-                           "--query-target", "all", "--query-rate", "20", "--watchers", "0",
-                           *extra, *d], p99("query_latency_ms"), a.repeat)
-        q = r["query_latency_ms"]
-        add(f"wildcard get over 1000 sessions (ingest {rate} msg/s{label})", "p99 <= 10 ms",
-            f"p50 {q['p50']:.2f} p99 {q['p99']:.2f} max {q['max']:.2f} ms "
-            f"(incomplete {r['query_incomplete']})", "-",
-            q["p99"] <= 10.0 and r["query_incomplete"] == 0, r, v)
-
-    # 5. 10 000 sessions in one daemon
-    r, v = median_run(["--sessions", "10000", "--create-only"],
-                      lambda r: r["create_sessions_per_s"], a.repeat)
-    add("10000 sessions: creation", ">= 1000 sessions/s",
-        f"{r['create_sessions_per_s']:,.0f} sessions/s", "-",
-        r["create_sessions_per_s"] >= 1000, r, v)
-    add("10000 sessions: RSS", "<= 200 MB",
-        f"{r['daemon_rss_mb']:.1f} MB ({r['daemon_rss_per_session_kb']:.1f} KB/session)", "-",
-        (r["daemon_rss_mb"] or 1e9) <= 200, r, [r["daemon_rss_mb"] or float("nan")])
-
-    # 6. update latency at a moderate rate (information, no floor)
-    r, v = median_run(["--sessions", "100", "--rows", "10", "--rate", "5000", "--watchers", "1",
-                       *d], p99("update_latency_ms"), a.repeat)
-    u = r["update_latency_ms"]
-    add("estimate-update latency, 100 sessions, 50k samples/s", "(none)",
-        f"p50 {u['p50']:.1f} p99 {u['p99']:.1f} ms", "-", True, r, v)
-
-    print("| scenario | floor | measured (median of runs) | raw zenoh, same run | met | "
-          "load average, runs |")
-    print("|---|---|---|---|---|---|")
-    for row in rows:
-        print("| " + " | ".join(row) + " |")
+    names = a.only.split(",") if a.only else list(ORDER)
+    results: dict[str, list[dict[str, Any]]] = {}
+    load: list[str] = []
+    for name in names:
+        extra: list[str] = []
+        if name == "monitoring":
+            extra = ["--duration", f"{a.duration or a.monitoring_duration:g}"]
+        elif a.duration is not None:
+            extra = ["--duration", f"{a.duration:g}"]
+        load.append(f"{name} {os.getloadavg()[0]:.1f}")
+        results[name] = runs_of(name, extra, a.repeat)
+    lines = table(results)
+    print("\n".join(lines))
     if a.json:
-        Path(a.json).write_text(json.dumps(chosen, indent=1))
+        Path(a.json).write_text(json.dumps(results, indent=1))
+    if a.markdown:
+        cmd = " ".join(["scripts/profile_floors.py", *sys.argv[1:]])
+        write_markdown(Path(a.markdown), lines, cmd, load)
     return 0
 
 

@@ -146,12 +146,11 @@ _add(Scenario(
               raw=lambda r: "p50 {:.1f} ms, max {:.1f} ms".format(
                   (r.get("update_latency_ms") or {}).get("p50") or float("nan"),
                   (r.get("update_latency_ms") or {}).get("max") or float("nan"))),
-        Check("daemon RSS growth % (info)", "-",
-              lambda r, _n: None if not r.get("daemon_rss_mb") or not r.get(
-                  "daemon_rss_after_create_mb") else
-              100.0 * (r["daemon_rss_mb"] / r["daemon_rss_after_create_mb"] - 1.0),
-              lambda *_: True, fmt="{:+.1f}", info=True,
-              raw=lambda r: f"daemon CPU {r.get('daemon_cpu_percent') or 0:.0f} %"),
+        Check("daemon RSS MB after the load (info)", "-", _get("daemon_rss_mb"),
+              lambda *_: True, fmt="{:.1f}", info=True,
+              raw=lambda r: f"{r.get('daemon_rss_after_create_mb') or 0:.1f} MB after "
+                            f"creating the sessions; daemon CPU "
+                            f"{r.get('daemon_cpu_percent') or 0:.0f} %"),
     ),
     issue_target="holds >= 97 % of the asked rate, 0 lost; query p99 <= 5 ms; "
                  "update latency p99 <= 3 x publish_interval"))
