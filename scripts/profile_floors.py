@@ -3,6 +3,7 @@
 
     .venv/bin/python scripts/profile_floors.py [--repeat 3] [--duration S]
         [--monitoring-duration 30] [--only NAME,...] [--json FILE] [--markdown docs/figures.md]
+    .venv/bin/python scripts/profile_floors.py --from-json FILE --markdown docs/figures.md
 
 Every scenario is a preset of ``frisch loadgen --scenario NAME`` (issue 12's
 Targets table; ``frisch loadgen --scenario list``), run ``--repeat`` times,
@@ -111,10 +112,18 @@ def main() -> int:
     p.add_argument("--only", default=None, help="comma-separated scenario names")
     p.add_argument("--json", metavar="FILE", help="also write every run here")
     p.add_argument("--markdown", metavar="FILE", help="rewrite FILE's generated section")
+    p.add_argument("--from-json", metavar="FILE",
+                   help="no runs: make the table from a --json FILE of an earlier run")
     a = p.parse_args()
     names = a.only.split(",") if a.only else list(ORDER)
     results: dict[str, list[dict[str, Any]]] = {}
     load: list[str] = []
+    if a.from_json:
+        results = {k: v for k, v in json.loads(Path(a.from_json).read_text()).items()
+                   if k in names}
+        load = [f"{k} {v[0]['runs'][next(iter(v[0]['runs']))].get('load_average_before')}"
+                for k, v in results.items() if v and v[0].get("runs")]
+        names = []
     for name in names:
         extra: list[str] = []
         if name == "monitoring":
