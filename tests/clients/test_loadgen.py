@@ -120,6 +120,12 @@ def test_loadgen_smoke_spawned_daemon_with_baseline() -> None:
             assert _finite(r[key][p]), (key, p, r[key][p])
     assert r["query_incomplete"] == 0 and r["query_errors"] == 0
     assert r["update_latency_unmatched"] == 0
+    # latency from the intended send time is never below the time from the get call
+    assert r["query_latency_ms"]["max"] >= r["query_service_ms"]["max"]
+    assert isinstance(r["queries_missed"], int) and r["queries_missed"] >= 0
+    for key in ("held_samples_per_s", "held_messages_per_s", "held_fraction"):
+        assert _finite(r[key]), (key, r[key])
+    assert r["baseline_query_latency_ms"]["count"] > 0 and r["baseline_replies_served"] == 1
 
 
 @pytest.mark.e2e
@@ -132,3 +138,24 @@ def test_loadgen_create_only_against_a_running_daemon_cleans_up(daemon) -> None:
     assert r["daemon_pid"] == proc.proc.pid and r["daemon_pid_source"]
     assert _finite(r["daemon_rss_mb"])
     assert client.list("lg-test/**") == {}                        # deleted at the end
+
+
+@pytest.mark.e2e
+def test_loadgen_scenario_with_a_raw_queryable_baseline() -> None:
+    # a tiny wildcard-idle: the preset with its flags overridden; no timing assertions
+    proc = subprocess.run([FRISCH, "loadgen", "--scenario", "wildcard-idle", "--spawn-daemon",
+                           "--duration", "1.5", "--sessions", "12", "--rate", "60",
+                           "--query-rate", "10", "--json"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode in (0, 1), proc.stderr[-3000:]      # 1: a target missed
+    res = json.loads(proc.stdout)
+    assert res["scenario"] == "wildcard-idle" and set(res["runs"]) == {""}
+    r = res["runs"][""]
+    assert r["sessions"] == 12 and r["lost"] == 0 and r["query_incomplete"] == 0
+    assert r["baseline_replies_served"] == 12 and r["baseline_query_incomplete"] == 0
+    assert r["baseline_query_latency_ms"]["count"] > 0
+    for key in ("query_latency_ms", "query_service_ms"):
+        assert r[key]["count"] == r["queries"] > 0
+    assert _finite(r["query_p99_ratio"]) and _finite(r["held_messages_per_s"])
+    assert all(c["measured"] != "-" for c in res["checks"])
+    assert any(c["check"].startswith("query p99 / raw") for c in res["checks"])
