@@ -6,7 +6,10 @@ parsed flags (:func:`add_arguments`, checked by :func:`validate`) and returns
 the result fields that ``frisch loadgen --json`` prints; :func:`render_report`
 is the table printed without ``--json``. Publishers, the querier and the
 baseline sink are separate processes (multiprocessing, spawn); every wait is
-bounded.
+bounded. Query latency runs from each query's intended send time and goes
+into an HDR histogram (:class:`LatencyHistogram`, :func:`run_schedule`);
+``--scenario NAME`` runs a named preset of the service's targets
+(:data:`SCENARIOS`, :func:`run_scenario`, :func:`render_scenario`).
 
 >>> session_names("loadgen/run1", 3)
 ['loadgen/run1/s00000', 'loadgen/run1/s00001', 'loadgen/run1/s00002']
