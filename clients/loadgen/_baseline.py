@@ -46,7 +46,13 @@ class Baseline:
         self.a = a
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.specs = make_specs(endpoint, "b")
-        q_endpoint = f"tcp/127.0.0.1:{free_port()}"
+        port = int(endpoint.rsplit(":", 1)[1])
+        q_port = free_port()
+        for _ in range(20):              # two calls can return the same free port
+            if q_port != port:
+                break
+            q_port = free_port()
+        q_endpoint = f"tcp/127.0.0.1:{q_port}"
         self.query_spec = query_spec(q_endpoint) if query_spec is not None else None
         wait_go = 2 * a.duration + a.drain_timeout + a.final_wait + 300.0
         for spec in self.specs:
