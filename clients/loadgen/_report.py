@@ -53,12 +53,21 @@ def render_report(r: dict[str, Any]) -> str:
             ("lost (sent - accounted)", _num(r["lost"])),
             ("rejected / duplicates", f"{_num(r.get('daemon_rejected_samples'))} / "
                                       f"{_num(r.get('daemon_duplicate_samples'))}"),
-            ("query latency ms", _ms(r["query_latency_ms"])),
+            ("held msg/s (daemon counters)", _num(r.get("held_messages_per_s"))),
+            ("held / asked rate", _num(r.get("held_fraction"), "{:.3f}")),
+            ("back-pressure waits", _num(r.get("daemon_backpressure_waits"))),
+            ("query latency ms (from due)", _ms(r["query_latency_ms"])),
+            ("query service ms (from get)", _ms(r.get("query_service_ms"))),
             ("update latency ms", _ms(r["update_latency_ms"])),
         ]
+        if r.get("queries_missed"):
+            rows.append(("queries missed (behind)", _num(r["queries_missed"])))
         if "baseline_messages_per_s" in r:
             rows += [("raw zenoh messages/s received", _num(r["baseline_messages_per_s"])),
                      ("service / raw (received)", _num(r.get("ratio"), "{:.3f}"))]
+        if "baseline_query_latency_ms" in r:
+            rows += [("raw queryable latency ms", _ms(r["baseline_query_latency_ms"])),
+                     ("query p99 / raw p99", _num(r.get("query_p99_ratio"), "{:.2f}"))]
     rows += [
         ("daemon CPU %", _num(r["daemon_cpu_percent"], "{:.0f}")),
         ("daemon RSS MB", _num(r["daemon_rss_mb"], "{:.1f}")),
