@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from ._latency import LatencyHistogram
+
 Expected = dict[tuple[str, str], int]          # (session, pub) -> rows sent
 Record = tuple[str, str, int, float]           # (session, pub, seq_end, t_put)
 
@@ -108,3 +110,24 @@ def held_figures(readings: list[Reading], t0: float, duration: float,
     if rate > 0:
         out["held_fraction"] = out["held_messages_per_s"] / rate
     return out
+
+
+def query_figures(res: dict[str, Any], duration: float, prefix: str = "") -> dict[str, Any]:
+    """The query worker's result -> latency (from the intended send time), service time, counts."""
+    lat = LatencyHistogram.decode(res.get("latency") or {})
+    svc = LatencyHistogram.decode(res.get("service") or {})
+    n = res.get("queries", 0)
+    return {
+        f"{prefix}query_latency_ms": lat.summary(),
+        f"{prefix}query_service_ms": svc.summary(), f"{prefix}queries": n,
+        f"{prefix}queries_per_s": n / duration,
+        f"{prefix}query_incomplete": res.get("incomplete"),
+        f"{prefix}query_errors": res.get("errors"),
+        f"{prefix}queries_missed": res.get("missed")}
+
+
+def query_ratio(out: dict[str, Any]) -> dict[str, Any]:
+    """``query_p99_ratio``: the daemon's query p99 over the raw zenoh queryable's, same run."""
+    q = (out.get("query_latency_ms") or {}).get("p99")
+    b = (out.get("baseline_query_latency_ms") or {}).get("p99")
+    return {"query_p99_ratio": q / b} if q is not None and b else {}

@@ -33,7 +33,6 @@ from frisch.clients import Client, FrischError
 from ._args import validate
 from ._baseline import Baseline
 from ._daemon import SpawnedDaemon, connect, find_pid
-from ._latency import LatencyHistogram
 from ._publisher import make_data, publisher_main, ring_rows
 from ._query import query_main
 from ._results import (
@@ -43,6 +42,8 @@ from ._results import (
     held_figures,
     ingest_figures,
     publish_figures,
+    query_figures,
+    query_ratio,
 )
 from ._setup import LoadgenError, assign, pipelined, resolve_config, session_names
 from ._stats import (
@@ -107,7 +108,7 @@ class LoadGen:
                     self.out.update(self.baseline.run(
                         self.progress, self._tick,
                         self.out.get("accounted_messages_per_s") or 0.0))
-                    self._query_ratio()
+                    self.out.update(query_ratio(self.out))
         finally:
             self.progress.finish()
             if self.baseline is not None:
@@ -306,7 +307,7 @@ class LoadGen:
                 self.out["daemon_rss_peak_mb"] = mem["hwm"]
                 if query is not None:
                     pool.collect([query], timeout=a.timeout + 30.0)
-                    self._query_figures(query.result or {})
+                    self.out.update(query_figures(query.result or {}, self.a.duration))
                 if watchers is not None:
                     self._update_figures(watchers, [w.result for w in pubs if w.result])
             finally:
@@ -360,24 +361,6 @@ class LoadGen:
         self.progress.finish()
         self.out.update(drain_figures(stats, sent, accounted, t0, t_drained, a.rows,
                                       self.out["publish_seconds"]))
-
-    def _query_figures(self, res: dict[str, Any], prefix: str = "") -> None:
-        lat = LatencyHistogram.decode(res.get("latency") or {})
-        svc = LatencyHistogram.decode(res.get("service") or {})
-        n = res.get("queries", 0)
-        self.out.update({
-            f"{prefix}query_latency_ms": lat.summary(),
-            f"{prefix}query_service_ms": svc.summary(), f"{prefix}queries": n,
-            f"{prefix}queries_per_s": n / self.a.duration,
-            f"{prefix}query_incomplete": res.get("incomplete"),
-            f"{prefix}query_errors": res.get("errors"),
-            f"{prefix}queries_missed": res.get("missed")})
-
-    def _query_ratio(self) -> None:
-        q = (self.out.get("query_latency_ms") or {}).get("p99")
-        b = (self.out.get("baseline_query_latency_ms") or {}).get("p99")
-        if q is not None and b:
-            self.out["query_p99_ratio"] = q / b
 
     def _update_figures(self, watchers: Watchers, results: list[dict[str, Any]]) -> None:
         # the daemon publishes a session's estimate within its publish interval of the last
