@@ -25,7 +25,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ._errors import ConfigError, StateVersionError
-from ._validate import check_rows
+from ._validate import check_magnitude, check_rows
 
 
 @dataclasses.dataclass
@@ -106,6 +106,12 @@ class Estimator:
     #: of RSS). The daemon imports them when a session is created, so the first
     #: update does not stall the ingest worker for the import.
     preload: ClassVar[tuple[str, ...]] = ()
+    #: The largest ``|x|`` a row may hold (``update`` refuses larger entries with code
+    #: ``degenerate``, state unchanged). Each kind derives it from the highest power of
+    #: a row its accumulations form: sums of ``x x^T`` (squares) stay finite below
+    #: ``1e150``; kinds that multiply covariance blocks together, or whose recursions
+    #: square a residual times a gain, need a smaller bound. See ``docs/estimators``.
+    max_abs: ClassVar[float] = 1e150
 
     def __init__(self, **config: Any) -> None:
         self.config = self.ConfigClass.from_dict(config)
@@ -124,12 +130,22 @@ class Estimator:
         Raises :class:`RowsError` (state unchanged) on a malformed batch.
         """
         x = check_rows(rows, self.width)
+        check_magnitude(x, self.max_abs, self.kind)
         self._update(x)
         self.samples += x.shape[0]
 
     def estimate(self) -> dict[str, Any]:
-        """Current estimate as a plain dict (lists, floats, ints, bools, str)."""
-        est = self._estimate()
+        """Current estimate as a plain dict (lists, floats, ints, bools, str).
+
+        Never raises on a degenerate state: a solve that fails (a singular or
+        non-convergent eigenproblem, a root bracket that does not exist) gives
+        ``ready: false`` with a ``reason`` and the flag ``solve_failed``.
+        """
+        try:
+            est = self._estimate()
+        except (ArithmeticError, ValueError) as exc:   # LinAlgError is a ValueError
+            est = {"ready": False, "flags": ["solve_failed"],
+                   "reason": f"no solution for this state ({type(exc).__name__}: {exc})"}
         out: dict[str, Any] = {"kind": self.kind, "samples": int(self.samples)}
         out.update(est)
         out.setdefault("ready", True)

@@ -77,14 +77,21 @@ def check_choice(param: str, value: Any, choices: tuple[str, ...]) -> str:
     return str(value)
 
 
-def check_magnitude(x: np.ndarray, limit: float) -> None:
+def check_magnitude(x: np.ndarray, limit: float, kind: str = "") -> None:
     """Reject rows with an entry beyond ``limit`` in absolute value (code ``degenerate``).
 
-    ``limit`` is the family's bound, chosen so that the products the family
-    accumulates stay finite: the static kinds sum ``x x^T`` only (``1e150``:
-    squares stay below ``1e300``); the coloured-noise kinds also multiply the
-    covariance blocks together in Steps 1 and 2 (``1e100``). Rows beyond it
-    would overflow the covariances to Inf and poison the state.
+    ``limit`` is the kind's :attr:`Estimator.max_abs`, chosen so that the products
+    the kind accumulates stay finite: the static kinds sum ``x x^T`` only
+    (``1e150``: squares stay below ``1e300``); the coloured-noise kinds also
+    multiply the covariance blocks together in Steps 1 and 2 (``1e100``); the
+    recursive kinds square residuals scaled by their gains (lower still). Rows
+    beyond it would overflow the state to Inf or NaN and poison it for good.
     """
-    if float(np.abs(x).max()) > limit:
-        raise RowsError(f"|x| > {limit:g} would overflow the covariance", code="degenerate")
+    if not x.size:
+        return
+    top = float(np.abs(x).max())
+    if top > limit:
+        who = f"{kind} " if kind else ""
+        raise RowsError(f"|x| = {top:g} exceeds {limit:g}, the largest magnitude {who}rows "
+                        f"may hold (its accumulated products would overflow)",
+                        code="degenerate")

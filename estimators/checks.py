@@ -245,6 +245,53 @@ def check_split_batches_equal_one_batch(kind: str | type[Estimator]) -> None:
     assert_close(one.estimate(), split.estimate(), f"{cls.kind} split batches vs one batch")
 
 
+#: Finite magnitudes :func:`check_extreme_rows` feeds (beyond every kind's sums of squares).
+EXTREME = (1e300, 1e200, 1e155)
+
+
+def check_extreme_rows(kind: str | type[Estimator]) -> None:
+    """Finite extreme rows are refused (state unchanged) or digested; good rows then
+    give a plain, finite estimate, and ``estimate()`` never raises.
+
+    Each of :data:`EXTREME` goes in one row, once in every column and once in the
+    last column only. A refusal is a :class:`RowsError` that leaves the state
+    unchanged, bit for bit. After the row, 120 good rows follow: the estimate must
+    be msgpack-able, finite and not flagged ``non_finite`` (``ready: false`` with a
+    ``reason`` is allowed: one dominant row may leave a plain sum without a
+    solution).
+    """
+    cls = _cls(kind)
+    cfg = cls.example_config()
+    more = cls.simulate(cfg, 120, np.random.default_rng(11))
+    for big in EXTREME:
+        for where in ("every column", "last column"):
+            est, _, rows = _fed(cls)
+            bad = rows[-1:].copy()
+            if where == "every column":
+                bad[:] = big
+            else:
+                bad[0, -1] = big
+            before = est.state()
+            try:
+                est.update(bad)
+            except RowsError:
+                assert_same_state(before, est.state(),
+                                  f"{cls.kind} state after a refused row of {big:g} ({where})")
+            what = f"{cls.kind} after a row of {big:g} ({where}) and good rows"
+            est.update(more)
+            try:
+                out = est.estimate()
+            except Exception as exc:
+                raise AssertionError(f"{what}: estimate() raised {exc!r}") from None
+            msgpack.packb(out)
+            for path, value in _walk_numbers(out):
+                assert math.isfinite(value), f"{what}: {path} = {value}"
+            flagged = [f for f in out.get("flags", []) if f.startswith("non_finite")]
+            assert not flagged, f"{what}: {flagged}"
+            if not out["ready"]:
+                assert out.get("reason"), f"{what}: not ready without a reason"
+
+
 def all_checks() -> list[Callable[..., None]]:
     """Every check, in the order :func:`check_estimator` runs them."""
     return [
@@ -257,6 +304,7 @@ def all_checks() -> list[Callable[..., None]]:
         check_reset_forgets_samples,
         check_single_rows_equal_one_batch,
         check_split_batches_equal_one_batch,
+        check_extreme_rows,
     ]
 
 

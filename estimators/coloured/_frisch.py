@@ -12,7 +12,6 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import check_magnitude
 from ._base import _ColouredBase
 from ._moments import MAX_ABS, Layout, accumulate, blocks
 from ._step1 import identifiability, sigma_max, step1_offline
@@ -28,11 +27,11 @@ class FrischColoured(_ColouredBase):
     """
 
     kind = "frisch-coloured"
+    max_abs = MAX_ABS
     preload = ("scipy.optimize",)
     row_recursive = True
 
     def _update(self, x: np.ndarray) -> None:
-        check_magnitude(x, MAX_ABS)
         z = self._lay.regressors(self.hist, x)
         S, W, W2 = accumulate(self.S, self.W, self.W2, z, self.config.forgetting)
         hist = self._new_hist(x)

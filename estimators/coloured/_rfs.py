@@ -14,7 +14,6 @@ from typing import Any
 
 import numpy as np
 
-from .._validate import check_magnitude
 from ._base import _ColouredBase
 from ._linalg import well_conditioned
 from ._moments import MAX_ABS, blocks
@@ -47,6 +46,7 @@ class RfsColoured(_ColouredBase):
     """
 
     kind = "rfs-coloured"
+    max_abs = MAX_ABS
     preload = ("scipy.optimize",)
     row_recursive = True
     step_fraction = 0.1
@@ -86,7 +86,6 @@ class RfsColoured(_ColouredBase):
 
     # --------------------------------------------------------------- update
     def _update(self, x: np.ndarray) -> None:
-        check_magnitude(x, MAX_ABS)
         lay = self._lay
         zs = lay.regressors(self.hist, x)
         lam = self.config.forgetting

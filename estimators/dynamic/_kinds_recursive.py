@@ -50,6 +50,10 @@ class RLS(_ArxExample, Estimator):
     """
 
     kind = "rls"
+    #: eq. 36 subtracts the outer product of ``P phi`` from ``P``: a row that outweighs the
+    #: others by more than ~1e10 leaves P indefinite, and forgetting (eq. 24-26) then
+    #: grows the negative part to NaN (measured: 1e20 breaks P for good; 1e10 is forgotten)
+    max_abs = 1e10
     ConfigClass = RLSConfig
     row_recursive = True
     columns = "u, y (one row per time step; MISO: u1..um, y)"
@@ -177,6 +181,11 @@ class RFS(_ArxExample, Estimator):
     """
 
     kind = "rfs"
+    #: the pencils' Gram matrices (eq. 39-41) hold fourth powers of a row and the
+    #: tracked eigenvectors lose every digit once one row outweighs the others by
+    #: ~1e20 in the covariance (measured: a row of 1e12 among unit rows leaves
+    #: theta NaN for good; 1e10 is digested and forgotten)
+    max_abs = 1e10
     preload = ("scipy.optimize", "scipy.linalg.blas")
     ConfigClass = RfsConfig
     row_recursive = True

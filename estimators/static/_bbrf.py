@@ -15,7 +15,7 @@ import numpy as np
 
 from .._base import Config, Estimator
 from .._errors import ConfigError, RowsError
-from .._validate import check_bool, check_choice, check_float, check_int, check_magnitude
+from .._validate import check_bool, check_choice, check_float, check_int
 from ._common import (
     MAX_ABS,
     _check_noise_cov,
@@ -87,6 +87,7 @@ class BBRF(Estimator):
     """
 
     kind = "bbrf"
+    max_abs = MAX_ABS
     ConfigClass = BBRFConfig
     row_recursive = True
     columns = "x1..xn (n variables of the relation a1 x1 + ... + an xn = 0)"
@@ -212,7 +213,6 @@ class BBRF(Estimator):
     def _update(self, x: np.ndarray) -> None:
         cfg = self.config
         n = cfg.n
-        check_magnitude(x, MAX_ABS)
         tot = _moments_update(self._tot_w, self._tot_mean, self._tot_scatter, x, 1.0, cfg.demean)
         if not (np.isfinite(tot[1]).all() and np.isfinite(tot[2]).all()):
             raise RowsError("rows overflow the covariance", code="degenerate")

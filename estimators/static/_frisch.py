@@ -20,7 +20,7 @@ import numpy as np
 
 from .._base import Config, Estimator
 from .._errors import RowsError
-from .._validate import check_bool, check_float, check_int, check_magnitude
+from .._validate import check_bool, check_float, check_int
 from ._common import MAX_ABS, _check_normalize, _describe, _field
 from ._moments import _moments_update
 from ._paper import bbrf_paper_rows
@@ -57,6 +57,7 @@ class Frisch(Estimator):
     """
 
     kind = "frisch"
+    max_abs = MAX_ABS
     ConfigClass = FrischConfig
     row_recursive = True
     columns = "x1..xn (n variables of the relation a1 x1 + ... + an xn = 0)"
@@ -82,7 +83,6 @@ class Frisch(Estimator):
         self._scatter = np.zeros((n, n))
 
     def _update(self, x: np.ndarray) -> None:
-        check_magnitude(x, MAX_ABS)
         w, mean, scat = _moments_update(self._weight, self._mean, self._scatter, x,
                                         self.config.forgetting, self.config.demean)
         if not (math.isfinite(w) and np.isfinite(mean).all() and np.isfinite(scat).all()):

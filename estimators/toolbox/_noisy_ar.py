@@ -216,6 +216,9 @@ class NoisyAR(Estimator):
     """Noisy AR(n): Frisch family of singular covariances + high-order Yule-Walker choice."""
 
     kind: ClassVar[str] = "noisy-ar"
+    #: the order search multiplies lag covariances (squares of y) together in its
+    #: determinants and polynomial roots: products of two stay below 1e300
+    max_abs: ClassVar[float] = 1e75
     preload = ("scipy.optimize",)
     ConfigClass: ClassVar[type[Config]] = NoisyARConfig
     row_recursive: ClassVar[bool] = True
