@@ -28,7 +28,14 @@ from __future__ import annotations
 
 from . import coloured, dynamic, static, toolbox
 from ._base import Config, Estimator, to_plain
-from ._errors import ConfigError, EstimatorError, RowsError, StateVersionError, UnknownKindError
+from ._errors import (
+    ConfigError,
+    CostError,
+    EstimatorError,
+    RowsError,
+    StateVersionError,
+    UnknownKindError,
+)
 from ._registry import create, from_state, get, kinds, register
 from ._validate import (
     check_bool,
@@ -42,6 +49,7 @@ from ._validate import (
 __all__ = [
     "Config",
     "ConfigError",
+    "CostError",
     "Estimator",
     "EstimatorError",
     "RowsError",

@@ -24,7 +24,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ._errors import ConfigError, StateVersionError
+from ._errors import ConfigError, CostError, StateVersionError
 from ._validate import check_magnitude, check_rows
 
 
@@ -112,11 +112,27 @@ class Estimator:
     #: ``1e150``; kinds that multiply covariance blocks together, or whose recursions
     #: square a residual times a gain, need a smaller bound. See ``docs/estimators``.
     max_abs: ClassVar[float] = 1e150
+    #: Configuration parameters whose solve cost explodes, with the largest value
+    #: :func:`frisch.estimators.create` accepts (code ``limit_exceeded``; the class
+    #: itself and ``from_state`` still take any valid value). Measured costs are in
+    #: ``docs/estimators``.
+    cost_caps: ClassVar[dict[str, int]] = {}
 
     def __init__(self, **config: Any) -> None:
         self.config = self.ConfigClass.from_dict(config)
         self.samples = 0
         self._init_state()
+
+    @classmethod
+    def check_cost(cls, config: Config) -> None:
+        """Raise :class:`CostError` (``limit_exceeded``, naming the parameter) when a
+        validated ``config`` exceeds one of :attr:`cost_caps`."""
+        for param, cap in cls.cost_caps.items():
+            value = getattr(config, param, None)
+            if isinstance(value, (int, float)) and value > cap:
+                raise CostError(param, f"{cls.kind} with {param}={value} exceeds {cap}, the "
+                                       f"largest {param} whose solve cost stays bounded (it "
+                                       f"grows too fast beyond)")
 
     # ----------------------------------------------------------------- protocol
     @property

@@ -28,6 +28,12 @@ class ConfigError(EstimatorError):
         self.param = param
 
 
+class CostError(ConfigError):
+    """A valid config whose solve is known to cost too much (:attr:`Estimator.cost_caps`)."""
+
+    code = "limit_exceeded"
+
+
 class UnknownKindError(EstimatorError):
     code = "unknown_kind"
 

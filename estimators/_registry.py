@@ -30,8 +30,14 @@ def get(kind: str) -> type[Estimator]:
 
 
 def create(kind: str, **config: Any) -> Estimator:
-    """Build an estimator of ``kind`` from keyword config (validated)."""
-    return get(kind)(**config)
+    """Build an estimator of ``kind`` from keyword config (validated).
+
+    A config beyond the kind's :attr:`~Estimator.cost_caps` (a solve known to take
+    far longer than a second) raises :class:`CostError` (code ``limit_exceeded``).
+    """
+    cls = get(kind)
+    cls.check_cost(cls.ConfigClass.from_dict(dict(config)))
+    return cls(**config)
 
 
 def from_state(state: dict[str, Any]) -> Estimator:

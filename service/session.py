@@ -13,9 +13,57 @@ from typing import Any
 
 import numpy as np
 
-from frisch import estimators
+from frisch import estimators, wire
 
 SLOW_ESTIMATE = 0.005   # seconds: slower estimates are solved outside the session lock
+SOLVE_BUDGET = 1.0      # seconds: a solve beyond it is flagged ``solve_budget`` ...
+BUDGET_SPACING = 10.0   # ... and not repeated before BUDGET_SPACING times its cost has passed
+MAX_PUB_BYTES = 256     # a publisher id longer than this (UTF-8) is refused (``bad_pub``)
+HISTORY_BYTES = 4 * 1024 * 1024   # encoded bytes of published estimates a session keeps
+PUB_ENTRY_BYTES = 64    # what one publisher table entry costs beyond its id
+
+
+class HistoryRing:
+    """The last published estimates, bounded by count and by encoded bytes.
+
+    Entries are kept msgpack-encoded (``frisch.wire``): about 9 bytes per number
+    instead of ~32 as Python objects, and a byte count that is exact. The oldest
+    entries go first when either bound is hit; an entry larger than the byte
+    bound is not kept. Iterating decodes.
+    """
+
+    __slots__ = ("_items", "maxlen", "max_bytes", "nbytes")
+
+    def __init__(self, maxlen: int, max_bytes: int = HISTORY_BYTES) -> None:
+        self._items: collections.deque[bytes] = collections.deque()
+        self.maxlen = max(int(maxlen), 1)
+        self.max_bytes = max(int(max_bytes), 0)
+        self.nbytes = 0
+
+    def append(self, entry: dict[str, Any]) -> None:
+        data = wire.encode(entry)
+        if len(data) > self.max_bytes:
+            return
+        items = self._items
+        items.append(data)
+        self.nbytes += len(data)
+        while len(items) > self.maxlen or self.nbytes > self.max_bytes:
+            self.nbytes -= len(items.popleft())
+
+    def clear(self) -> None:
+        self._items.clear()
+        self.nbytes = 0
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def __iter__(self):
+        return (wire.decode(d) for d in list(self._items))
+
+    def last(self, n: int) -> list[dict[str, Any]]:
+        """The newest ``n`` entries, oldest first (decodes only those)."""
+        items = list(self._items)
+        return [wire.decode(d) for d in items[max(len(items) - n, 0):]] if n > 0 else []
 
 
 class Session:
@@ -23,7 +71,7 @@ class Session:
         "name", "kind", "estimator", "lock", "created", "version", "published_version",
         "last_publish", "_cache", "_cache_version", "history", "stream", "publishers",
         "errors", "last_update", "max_publishers", "state_bytes", "estimate_cost",
-        "keyexprs", "reply_cache",
+        "keyexprs", "reply_cache", "solve_after",
     )
 
     def __init__(self, name: str, estimator: estimators.Estimator, *, history: int = 100,
@@ -38,8 +86,7 @@ class Session:
         self.last_publish = 0.0
         self._cache: dict[str, Any] | None = None
         self._cache_version = -1
-        self.history: collections.deque = collections.deque(maxlen=max(history, 1) if history
-                                                            else 1)
+        self.history = HistoryRing(history if history else 1)
         # counters in samples (rows) unless named *_messages
         self.stream = {
             "messages": 0, "samples": 0, "missing": 0, "duplicates": 0,
@@ -50,6 +97,7 @@ class Session:
         self.last_update = 0.0
         self.max_publishers = max_publishers
         self.estimate_cost = 0.0       # seconds the last estimate() took
+        self.solve_after = 0.0         # monotonic time before which an over-budget kind waits
         self.keyexprs: dict[str, Any] = {}   # channel -> zenoh.KeyExpr (Registry.keyexpr)
         self.reply_cache: tuple | None = None  # (stream tag, encoded reply, monotonic built)
         self.state_bytes = 0           # estimator state size at creation (limits)
@@ -62,8 +110,11 @@ class Session:
         expected row counts the gap as ``missing``. Rows already seen count as
         ``duplicates`` and are not applied again (replays, reconnects). Returns
         how many leading rows to skip, or None when the whole message is a
-        replay. A message that is later rejected still advances the position:
-        its rows did arrive.
+        replay or refused. A message that is later rejected still advances the
+        position: its rows did arrive. A message of no rows from an unknown
+        publisher creates no entry (so a flood of them cannot evict a real
+        publisher's position); a publisher id longer than :data:`MAX_PUB_BYTES`
+        is refused (error ``bad_pub``, rows counted as rejected).
         """
         if pub is None or seq is None:
             return 0
@@ -71,6 +122,12 @@ class Session:
         pubs = self.publishers
         expected = pubs.get(pub)
         if expected is None:
+            if len(pub) > MAX_PUB_BYTES // 4 and len(pub.encode()) > MAX_PUB_BYTES:
+                st["rejected"] += n
+                self.record_error("bad_pub")
+                return None
+            if n == 0:                  # carries no rows: no position to keep (and no eviction)
+                return 0
             if len(pubs) >= self.max_publishers:
                 pubs.popitem(last=False)
             if seq > 0:                 # rows before a publisher's first message were never seen
@@ -144,6 +201,8 @@ class Session:
             t0 = time.perf_counter()
             self._cache = self.estimator.estimate()
             self.estimate_cost = time.perf_counter() - t0
+            if self.estimate_cost > SOLVE_BUDGET:
+                self.solve_after = time.monotonic() + BUDGET_SPACING * self.estimate_cost
             self._cache_version = self.version
         out = dict(self._cache)
         out["stream"] = self.stream_info()
@@ -156,10 +215,22 @@ class Session:
         took longer than :data:`SLOW_ESTIMATE` seconds is solved on an exact copy
         (``from_state(state())``, exact by the conformance suite) outside the
         lock, so samples keep flowing meanwhile.
+
+        Solve budget: a solve that took longer than :data:`SOLVE_BUDGET` is not
+        repeated before :data:`BUDGET_SPACING` times its cost has passed; until
+        then the last estimate is served. Both carry the flag ``solve_budget``
+        and ``solve_seconds`` (the measured cost), so one expensive session
+        cannot starve the queries and publications of the others.
         """
         with self.lock:
-            if (self._cache_version == self.version and self._cache is not None) \
-                    or self.estimate_cost < SLOW_ESTIMATE:
+            if self._cache_version == self.version and self._cache is not None:
+                return self._budgeted(self.snapshot_estimate())
+            if (self._cache is not None and self.estimate_cost > SOLVE_BUDGET
+                    and time.monotonic() < self.solve_after):
+                out = dict(self._cache)                 # the last good estimate
+                out["stream"] = self.stream_info()
+                return self._budgeted(out)
+            if self.estimate_cost < SLOW_ESTIMATE:
                 return self.snapshot_estimate()
             version = self.version
             clone = type(self.estimator).from_state(self.estimator.state())
@@ -169,11 +240,28 @@ class Session:
         cost = time.perf_counter() - t0
         with self.lock:
             self.estimate_cost = cost
+            if cost > SOLVE_BUDGET:
+                self.solve_after = time.monotonic() + BUDGET_SPACING * cost
             if self._cache_version < version or self._cache is None:
                 self._cache, self._cache_version = est, version
         out = dict(est)
         out["stream"] = stream
+        return self._budgeted(out)
+
+    def _budgeted(self, out: dict[str, Any]) -> dict[str, Any]:
+        """``out`` with the ``solve_budget`` flag when the last solve exceeded the budget."""
+        if self.estimate_cost > SOLVE_BUDGET:
+            out["flags"] = [*out.get("flags", []), "solve_budget"]
+            out["solve_seconds"] = round(self.estimate_cost, 3)
         return out
+
+    def kept_bytes(self) -> int:
+        """Every byte this session keeps: estimator state (at creation), publisher
+        table, history ring (encoded) and the cached reply."""
+        reply = self.reply_cache
+        pubs = sum(len(p) + PUB_ENTRY_BYTES for p in list(self.publishers))
+        return (self.state_bytes + pubs
+                + self.history.nbytes + (len(reply[1]) if reply is not None else 0))
 
     def reset(self) -> None:
         with self.lock:
@@ -181,3 +269,4 @@ class Session:
             self.stream["resets"] += 1
             self.version += 1
             self.history.clear()
+            self.solve_after = 0.0

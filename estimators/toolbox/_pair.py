@@ -270,6 +270,10 @@ class FrischPair(Estimator):
     """Criterion 1: unique Frisch solution from two independent experiments."""
 
     kind: ClassVar[str] = "frisch-pair"
+    #: the Levenberg-Marquardt search from n + 2 starts costs ~n^5 (SVDs in a
+    #: forward-difference Jacobian); measured at 600 rows: n = 10 0.03 s, n = 12
+    #: 2.3 s, n = 20 9.5 s, n = 32 ~100 s (docs/estimators/toolbox.md)
+    cost_caps: ClassVar[dict[str, int]] = {"n": 12}
     preload = ("scipy.optimize",)
     ConfigClass: ClassVar[type[Config]] = PairConfig
     row_recursive: ClassVar[bool] = True
