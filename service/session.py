@@ -231,7 +231,7 @@ class Session:
                 out["stream"] = self.stream_info()
                 return self._budgeted(out)
             if self.estimate_cost < SLOW_ESTIMATE:
-                return self.snapshot_estimate()
+                return self._budgeted(self.snapshot_estimate())
             version = self.version
             clone = type(self.estimator).from_state(self.estimator.state())
             stream = self.stream_info()

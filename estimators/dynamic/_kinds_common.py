@@ -18,6 +18,9 @@ from .._base import Config
 from .._validate import check_float, check_int
 from ._system import arx_rows, default_system
 
+#: the smallest forgetting factor lambda a config may give
+MIN_FORGETTING = 1e-3
+
 
 # ----------------------------------------------------------------------------- configs
 def _check_orders(cfg: Any, inputs: bool = True) -> None:
@@ -25,7 +28,8 @@ def _check_orders(cfg: Any, inputs: bool = True) -> None:
     cfg.nb = check_int("nb", cfg.nb, lo=1, hi=cfg.na)   # A3: nb <= na
     if inputs:
         cfg.n_inputs = check_int("n_inputs", cfg.n_inputs, lo=1, hi=16)
-    cfg.forgetting = check_float("forgetting", cfg.forgetting, lo=0.0, hi=1.0, lo_open=True)
+    # below MIN_FORGETTING, eq. 36c's P *= W / lw overflows within a few rows
+    cfg.forgetting = check_float("forgetting", cfg.forgetting, lo=MIN_FORGETTING, hi=1.0)
 
 
 def _check_zeta(cfg: Any) -> None:

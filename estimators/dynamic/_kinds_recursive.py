@@ -23,6 +23,10 @@ from ._moments import Layout
 from ._rfs import RFSCore
 from ._rls import RLSCore
 
+#: the largest prior scale p0: P_0 = p0 / s^2 I enters eq. 36's products with the
+#: squared regressors, which overflow beyond it
+MAX_P0 = 1e12
+
 
 @dataclasses.dataclass
 class RLSConfig(Config):
@@ -38,7 +42,7 @@ class RLSConfig(Config):
 
     def validate(self) -> None:
         _check_orders(self)
-        self.p0 = check_float("p0", self.p0, lo=0.0, lo_open=True)
+        self.p0 = check_float("p0", self.p0, lo=0.0, lo_open=True, hi=MAX_P0)
 
 
 class RLS(_ArxExample, Estimator):
@@ -160,7 +164,7 @@ class RfsConfig(Config):
         if self.n_init is None:
             self.n_init = max(4 * (self.na + self.nb + 1), 20)
         self.n_init = check_int("n_init", self.n_init, lo=self.na + self.nb + 2)
-        self.p0 = check_float("p0", self.p0, lo=0.0, lo_open=True)
+        self.p0 = check_float("p0", self.p0, lo=0.0, lo_open=True, hi=MAX_P0)
         self.reinit_tol = check_float("reinit_tol", self.reinit_tol, lo=0.0, lo_open=True)
         self.cg_step = check_choice("cg_step", self.cg_step, ("exact", "paper"))
         self.cg_iterations = check_int("cg_iterations", self.cg_iterations, lo=1, hi=16)

@@ -79,6 +79,10 @@ def _floats(param: str, value: Any, size: int | None = None) -> tuple[float, ...
     return out
 
 
+#: the largest noise variance (and |covariance|) a config may give
+MAX_VARIANCE = 1e100
+
+
 @dataclasses.dataclass
 class EIVFilterConfig(Config):
     alpha: Any = dataclasses.field(
@@ -97,9 +101,14 @@ class EIVFilterConfig(Config):
         if not 1 <= n <= 32:
             raise ConfigError("alpha", f"model order n = len(alpha) must be 1..32, got {n}")
         self.beta = _floats("beta", self.beta, n + 1)
-        self.sigma_u = check_float("sigma_u", self.sigma_u, lo=0.0, lo_open=True)
-        self.sigma_y = check_float("sigma_y", self.sigma_y, lo=0.0, lo_open=True)
-        self.sigma_yu = check_float("sigma_yu", self.sigma_yu)
+        # noise (co)variances beyond MAX_VARIANCE would overflow the filter's products
+        # (variance times row square, innovation squares): refused, not an internal error
+        self.sigma_u = check_float("sigma_u", self.sigma_u, lo=0.0, lo_open=True,
+                                   hi=MAX_VARIANCE)
+        self.sigma_y = check_float("sigma_y", self.sigma_y, lo=0.0, lo_open=True,
+                                   hi=MAX_VARIANCE)
+        self.sigma_yu = check_float("sigma_yu", self.sigma_yu, lo=-MAX_VARIANCE,
+                                    hi=MAX_VARIANCE)
         if self.sigma_yu**2 >= self.sigma_u * self.sigma_y:
             raise ConfigError("sigma_yu", "noise covariance must be positive definite "
                                           "(sigma_yu^2 < sigma_u * sigma_y)")

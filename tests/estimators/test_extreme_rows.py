@@ -78,3 +78,26 @@ def test_forgetting_rls_recovers_after_an_accepted_outlier():
     b = np.array(hit.estimate()["theta"])
     assert np.all(np.isfinite(b))
     np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize(("kind", "param", "value"), [
+    ("eiv-filter", "sigma_yu", 1e308), ("eiv-filter", "sigma_yu", -1e308),
+    ("eiv-filter", "sigma_u", 1e308), ("eiv-filter", "sigma_y", 1e308),
+    ("rls", "p0", 1e300), ("rfs", "p0", 1e300),
+    ("rls", "forgetting", 1e-308), ("rfs", "forgetting", 1e-308),
+])
+def test_extreme_config_values_are_invalid_config(kind, param, value):
+    with pytest.raises(estimators.ConfigError) as info:
+        estimators.create(kind, **{**estimators.get(kind).example_config(), param: value})
+    assert info.value.code == "invalid_config" and info.value.param == param
+
+
+def test_daemon_answers_invalid_config_for_sigma_yu_1e308():
+    from frisch.service.config import Limits
+    from frisch.service.errors import DaemonError
+    from frisch.service.registry import Registry
+
+    reg = Registry("frisch", ["**"], Limits())
+    with pytest.raises(DaemonError) as info:
+        reg.add("f", "eiv-filter", {"sigma_yu": 1e308})
+    assert info.value.code == "invalid_config"
