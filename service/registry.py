@@ -38,7 +38,7 @@ from frisch import estimators, wire
 from .config import Limits
 from .errors import DaemonError
 from .limits import check_config
-from .session import Session
+from .session import BytePool, Session
 
 MATCH_CACHE_SIZE = 256     # distinct (key expression, channel) wildcard answers kept
 
@@ -69,6 +69,8 @@ class Registry:
         self._generation = 0       # bumps on every add/remove: invalidates _match_cache
         self._match_cache: dict[tuple[str, str], tuple[int, list[Session]]] = {}
         self._match_cache_size = match_cache_size
+        # history rings of all sessions, counted with the state against max_total_state_bytes
+        self.history_pool = BytePool(limits.max_total_state_bytes, lambda: self._state_bytes)
 
     # ------------------------------------------------------------------ reads
     @property
@@ -160,6 +162,7 @@ class Registry:
             sess = Session(name, est, history=self.history,
                            max_publishers=lim.max_publishers_per_session)
             sess.state_bytes = size
+            sess.history.bound(lim.max_state_bytes - size, self.history_pool)
             self._state_bytes += size
             self._sessions[name] = sess
             self._generation += 1
@@ -179,6 +182,9 @@ class Registry:
             self._by_samples_key.pop(wire.channel_key(self.prefix, name, "samples"), None)
             self._state_bytes -= sess.state_bytes
             self.counters["deletes"] += 1
+        with sess.lock:                     # its history's bytes go back to history_pool
+            sess.history.clear()
+            sess.history.pool = None
         return sess
 
     # --------------------------------------------------------------- counters

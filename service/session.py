@@ -23,6 +23,34 @@ HISTORY_BYTES = 4 * 1024 * 1024   # encoded bytes of published estimates a sessi
 PUB_ENTRY_BYTES = 64    # what one publisher table entry costs beyond its id
 
 
+class BytePool:
+    """Bytes that many history rings share under one daemon-wide limit.
+
+    ``limit`` is ``max_total_state_bytes``; ``elsewhere()`` the bytes counted
+    against it otherwise (the sessions' estimator state), so state and history
+    together stay within the limit.
+    """
+
+    __slots__ = ("limit", "elsewhere", "used", "_lock")
+
+    def __init__(self, limit: int, elsewhere: Any = lambda: 0) -> None:
+        self.limit = limit
+        self.elsewhere = elsewhere
+        self.used = 0
+        self._lock = threading.Lock()
+
+    def take(self, n: int) -> bool:
+        with self._lock:
+            if self.used + n + self.elsewhere() > self.limit:
+                return False
+            self.used += n
+            return True
+
+    def give(self, n: int) -> None:
+        with self._lock:
+            self.used -= n
+
+
 class HistoryRing:
     """The last published estimates, bounded by count and by encoded bytes.
 
@@ -32,27 +60,47 @@ class HistoryRing:
     bound is not kept. Iterating decodes.
     """
 
-    __slots__ = ("_items", "maxlen", "max_bytes", "nbytes")
+    __slots__ = ("_items", "maxlen", "max_bytes", "nbytes", "pool")
 
-    def __init__(self, maxlen: int, max_bytes: int = HISTORY_BYTES) -> None:
+    def __init__(self, maxlen: int, max_bytes: int = HISTORY_BYTES,
+                 pool: BytePool | None = None) -> None:
         self._items: collections.deque[bytes] = collections.deque()
         self.maxlen = max(int(maxlen), 1)
         self.max_bytes = max(int(max_bytes), 0)
         self.nbytes = 0
+        self.pool = pool
+
+    def bound(self, max_bytes: int, pool: BytePool | None = None) -> None:
+        """Tighten the byte bound (the session's share of ``max_state_bytes``) and
+        count the entries in ``pool`` (``max_total_state_bytes``); call before use."""
+        self.max_bytes = max(min(self.max_bytes, int(max_bytes)), 0)
+        self.pool = pool
 
     def append(self, entry: dict[str, Any]) -> None:
         data = wire.encode(entry)
-        if len(data) > self.max_bytes:
-            return
+        n = len(data)
         items = self._items
+        if n > self.max_bytes:
+            return
+        while items and (len(items) >= self.maxlen or self.nbytes + n > self.max_bytes):
+            self._drop()
+        pool = self.pool
+        while pool is not None and not pool.take(n):
+            if not items:
+                return                  # the daemon-wide limit leaves no room: not kept
+            self._drop()
         items.append(data)
-        self.nbytes += len(data)
-        while len(items) > self.maxlen or self.nbytes > self.max_bytes:
-            self.nbytes -= len(items.popleft())
+        self.nbytes += n
+
+    def _drop(self) -> None:
+        n = len(self._items.popleft())
+        self.nbytes -= n
+        if self.pool is not None:
+            self.pool.give(n)
 
     def clear(self) -> None:
-        self._items.clear()
-        self.nbytes = 0
+        while self._items:
+            self._drop()
 
     def __len__(self) -> int:
         return len(self._items)

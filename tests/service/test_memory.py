@@ -69,3 +69,25 @@ def test_zero_row_messages_do_not_evict_a_real_publisher():
     samples = sess.stream["samples"]
     assert sess.ingest(rows, "real", 0) == (0, None)           # its replay: not applied twice
     assert sess.stream["samples"] == samples and sess.stream["duplicates"] == 10
+
+
+def test_history_counts_against_the_state_limits():
+    from frisch.service.config import Limits
+    from frisch.service.registry import Registry
+
+    lim = Limits(max_state_bytes=40_000, max_total_state_bytes=60_000)
+    reg = Registry("frisch", ["**"], lim, history=100)
+    a = reg.add("a", "frisch", {"n": 8})
+    b = reg.add("b", "frisch", {"n": 8})
+    entry = {"time": 0.0, "estimate": {"x": [0.25] * 1000}}       # ~9 KB encoded
+    for _ in range(50):
+        a.history.append(entry)
+        b.history.append(entry)
+    # per session: state + history within max_state_bytes
+    assert a.state_bytes + a.history.nbytes <= lim.max_state_bytes
+    # together: every session's state and history within max_total_state_bytes
+    total = reg.state_bytes + a.history.nbytes + b.history.nbytes
+    assert total <= lim.max_total_state_bytes and reg.history_pool.used == total - reg.state_bytes
+    assert len(b.history) >= 1                                      # b still keeps its newest
+    reg.remove("a")
+    assert reg.history_pool.used == b.history.nbytes
