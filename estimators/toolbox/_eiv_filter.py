@@ -70,17 +70,19 @@ EXAMPLE1 = {
 }
 
 
+#: the largest noise variance (and |covariance|) a config may give
+MAX_VARIANCE = 1e100
+#: the largest |alpha_i|, |beta_i|: the filter squares them with the variances
+MAX_COEFFICIENT = 1e100
+
+
 def _floats(param: str, value: Any, size: int | None = None) -> tuple[float, ...]:
     if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
         raise ConfigError(param, f"must be a list of numbers, got {value!r}")
-    out = tuple(check_float(param, v) for v in value)
+    out = tuple(check_float(param, v, lo=-MAX_COEFFICIENT, hi=MAX_COEFFICIENT) for v in value)
     if size is not None and len(out) != size:
         raise ConfigError(param, f"must have {size} entries, got {len(out)}")
     return out
-
-
-#: the largest noise variance (and |covariance|) a config may give
-MAX_VARIANCE = 1e100
 
 
 @dataclasses.dataclass

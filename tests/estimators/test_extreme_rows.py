@@ -85,6 +85,7 @@ def test_forgetting_rls_recovers_after_an_accepted_outlier():
     ("eiv-filter", "sigma_u", 1e308), ("eiv-filter", "sigma_y", 1e308),
     ("rls", "p0", 1e300), ("rfs", "p0", 1e300),
     ("rls", "forgetting", 1e-308), ("rfs", "forgetting", 1e-308),
+    ("eiv-filter", "alpha", [1e200, -0.81]), ("eiv-filter", "beta", [1e308, 0.1, 0.1]),
 ])
 def test_extreme_config_values_are_invalid_config(kind, param, value):
     with pytest.raises(estimators.ConfigError) as info:
