@@ -89,8 +89,9 @@ def check_magnitude(x: np.ndarray, limit: float, kind: str = "") -> None:
     """
     if not x.size:
         return
-    top = float(np.abs(x).max())
-    if top > limit:
+    hi, lo = float(x.max()), float(x.min())      # no |x| copy of a large batch
+    if hi > limit or lo < -limit:
+        top = max(hi, -lo)
         who = f"{kind} " if kind else ""
         raise RowsError(f"|x| = {top:g} exceeds {limit:g}, the largest magnitude {who}rows "
                         f"may hold (its accumulated products would overflow)",
