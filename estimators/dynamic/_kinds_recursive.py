@@ -23,6 +23,10 @@ from ._moments import Layout
 from ._rfs import RFSCore
 from ._rls import RLSCore
 
+#: the largest prior scale p0: P_0 = p0 / s^2 I enters eq. 36's products with the
+#: squared regressors, which overflow beyond it
+MAX_P0 = 1e12
+
 
 @dataclasses.dataclass
 class RLSConfig(Config):
@@ -38,7 +42,7 @@ class RLSConfig(Config):
 
     def validate(self) -> None:
         _check_orders(self)
-        self.p0 = check_float("p0", self.p0, lo=0.0, lo_open=True)
+        self.p0 = check_float("p0", self.p0, lo=0.0, lo_open=True, hi=MAX_P0)
 
 
 class RLS(_ArxExample, Estimator):
@@ -50,6 +54,10 @@ class RLS(_ArxExample, Estimator):
     """
 
     kind = "rls"
+    #: eq. 36 subtracts the outer product of ``P phi`` from ``P``: a row that outweighs the
+    #: others by more than ~1e10 leaves P indefinite, and forgetting (eq. 24-26) then
+    #: grows the negative part to NaN (measured: 1e20 breaks P for good; 1e10 is forgotten)
+    max_abs = 1e10
     ConfigClass = RLSConfig
     row_recursive = True
     columns = "u, y (one row per time step; MISO: u1..um, y)"
@@ -156,7 +164,7 @@ class RfsConfig(Config):
         if self.n_init is None:
             self.n_init = max(4 * (self.na + self.nb + 1), 20)
         self.n_init = check_int("n_init", self.n_init, lo=self.na + self.nb + 2)
-        self.p0 = check_float("p0", self.p0, lo=0.0, lo_open=True)
+        self.p0 = check_float("p0", self.p0, lo=0.0, lo_open=True, hi=MAX_P0)
         self.reinit_tol = check_float("reinit_tol", self.reinit_tol, lo=0.0, lo_open=True)
         self.cg_step = check_choice("cg_step", self.cg_step, ("exact", "paper"))
         self.cg_iterations = check_int("cg_iterations", self.cg_iterations, lo=1, hi=16)
@@ -177,6 +185,11 @@ class RFS(_ArxExample, Estimator):
     """
 
     kind = "rfs"
+    #: the pencils' Gram matrices (eq. 39-41) hold fourth powers of a row and the
+    #: tracked eigenvectors lose every digit once one row outweighs the others by
+    #: ~1e20 in the covariance (measured: a row of 1e12 among unit rows leaves
+    #: theta NaN for good; 1e10 is digested and forgotten)
+    max_abs = 1e10
     preload = ("scipy.optimize", "scipy.linalg.blas")
     ConfigClass = RfsConfig
     row_recursive = True

@@ -70,10 +70,16 @@ EXAMPLE1 = {
 }
 
 
+#: the largest noise variance (and |covariance|) a config may give
+MAX_VARIANCE = 1e100
+#: the largest |alpha_i|, |beta_i|: the filter squares them with the variances
+MAX_COEFFICIENT = 1e100
+
+
 def _floats(param: str, value: Any, size: int | None = None) -> tuple[float, ...]:
     if isinstance(value, (str, bytes)) or not hasattr(value, "__iter__"):
         raise ConfigError(param, f"must be a list of numbers, got {value!r}")
-    out = tuple(check_float(param, v) for v in value)
+    out = tuple(check_float(param, v, lo=-MAX_COEFFICIENT, hi=MAX_COEFFICIENT) for v in value)
     if size is not None and len(out) != size:
         raise ConfigError(param, f"must have {size} entries, got {len(out)}")
     return out
@@ -97,9 +103,14 @@ class EIVFilterConfig(Config):
         if not 1 <= n <= 32:
             raise ConfigError("alpha", f"model order n = len(alpha) must be 1..32, got {n}")
         self.beta = _floats("beta", self.beta, n + 1)
-        self.sigma_u = check_float("sigma_u", self.sigma_u, lo=0.0, lo_open=True)
-        self.sigma_y = check_float("sigma_y", self.sigma_y, lo=0.0, lo_open=True)
-        self.sigma_yu = check_float("sigma_yu", self.sigma_yu)
+        # noise (co)variances beyond MAX_VARIANCE would overflow the filter's products
+        # (variance times row square, innovation squares): refused, not an internal error
+        self.sigma_u = check_float("sigma_u", self.sigma_u, lo=0.0, lo_open=True,
+                                   hi=MAX_VARIANCE)
+        self.sigma_y = check_float("sigma_y", self.sigma_y, lo=0.0, lo_open=True,
+                                   hi=MAX_VARIANCE)
+        self.sigma_yu = check_float("sigma_yu", self.sigma_yu, lo=-MAX_VARIANCE,
+                                    hi=MAX_VARIANCE)
         if self.sigma_yu**2 >= self.sigma_u * self.sigma_y:
             raise ConfigError("sigma_yu", "noise covariance must be positive definite "
                                           "(sigma_yu^2 < sigma_u * sigma_y)")
