@@ -78,6 +78,9 @@ def _str_list(key: str, value: Any) -> list[str]:
 
 
 LOG_LEVELS = ("debug", "info", "warn", "error")
+# not zenohd's 7447: a zenoh router and a frischd with defaults can share a host (issue 13)
+DEFAULT_LISTEN = "tcp/127.0.0.1:7450"
+ZENOH_CONFIG_ENV = "ZENOH_CONFIG"   # a zenoh config file, when zenoh_config_file is not set
 
 
 @dataclasses.dataclass
@@ -131,7 +134,7 @@ class Limits:
 @dataclasses.dataclass
 class DaemonConfig:
     mode: str = "peer"
-    listen: list[str] = dataclasses.field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    listen: list[str] = dataclasses.field(default_factory=lambda: [DEFAULT_LISTEN])
     connect: list[str] = dataclasses.field(default_factory=list)
     prefix: str = wire.DEFAULT_PREFIX
     id: str = ""
@@ -141,6 +144,8 @@ class DaemonConfig:
     snapshot: str = ""              # file; empty = no snapshots
     snapshot_interval: float = 30.0  # seconds between periodic snapshots; 0 = only on stop
     metrics: str = ""               # host:port of the Prometheus text endpoint; empty = off
+    metrics_estimates: str = ""     # key expression (relative to prefix): estimates as gauges
+    metrics_estimates_limit: int = 10_000   # frisch_estimate series per scrape, at most
     log_level: str = "info"
     zenoh: dict[str, Any] = dataclasses.field(default_factory=dict)  # passthrough JSON5 keys
     zenoh_config_file: str = ""
@@ -179,6 +184,20 @@ class DaemonConfig:
             host, sep, port = self.metrics.rpartition(":")
             if not sep or not host or not port.isdigit():
                 raise ConfigError(f"metrics must be HOST:PORT, got {self.metrics!r}")
+        ke = self.metrics_estimates
+        if ke:
+            if ke.startswith("/") or ke.endswith("/") or "@" in ke:
+                raise ConfigError(f"metrics_estimates: invalid key expression {ke!r} (relative "
+                                  "to the prefix, e.g. 'plant-a/**')")
+            try:
+                import zenoh
+
+                zenoh.KeyExpr(f"{self.prefix}/{ke}")
+            except Exception as exc:
+                raise ConfigError(f"metrics_estimates: invalid key expression {ke!r}: "
+                                  f"{exc}") from None
+        for key, value in self.zenoh.items():
+            check_zenoh_value(key, value)
         if self.snapshot:
             path = os.path.abspath(self.snapshot)
             directory = os.path.dirname(path)
@@ -194,7 +213,7 @@ class DaemonConfig:
     def _check_types(self) -> None:
         """Every key has its type (``ConfigError`` naming the key); normalises lists."""
         for key in ("mode", "prefix", "id", "snapshot", "metrics", "log_level",
-                    "zenoh_config_file"):
+                    "zenoh_config_file", "metrics_estimates"):
             _check_str(key, getattr(self, key))
         for key in ("listen", "connect", "owns"):
             setattr(self, key, _str_list(key, getattr(self, key)))
@@ -202,6 +221,9 @@ class DaemonConfig:
             _check_number(key, getattr(self, key), integer=False)
         self.history = _integral(self.history)
         _check_number("history", self.history, integer=True)
+        self.metrics_estimates_limit = _integral(self.metrics_estimates_limit)
+        _check_number("metrics_estimates_limit", self.metrics_estimates_limit, integer=True,
+                      positive=True)
         for key in ("multicast_scouting", "demo"):
             if not isinstance(getattr(self, key), bool):
                 raise ConfigError(f"{key} must be true or false, got {getattr(self, key)!r}")
@@ -255,8 +277,8 @@ class DaemonConfig:
         """The zenoh.Config this daemon opens its session with."""
         import zenoh
 
-        conf = zenoh.Config.from_file(self.zenoh_config_file) if self.zenoh_config_file \
-            else zenoh.Config()
+        path = self.zenoh_config_path()
+        conf = zenoh.Config.from_file(path) if path else zenoh.Config()
         conf.insert_json5("mode", json.dumps(self.mode))
         if self.listen:
             conf.insert_json5("listen/endpoints", json.dumps(self.listen))
@@ -269,5 +291,72 @@ class DaemonConfig:
         conf.insert_json5("transport/link/rx/max_message_size",
                           json.dumps(int(self.limits.max_payload_bytes) + 65536))
         for key, value in self.zenoh.items():
-            conf.insert_json5(key, json.dumps(value))
+            conf.insert_json5(key, zenoh_json5(value))
         return conf
+
+    def zenoh_config_path(self) -> str:
+        """``zenoh_config_file``, else the ``ZENOH_CONFIG`` environment variable, else ''."""
+        return self.zenoh_config_file or os.environ.get(ZENOH_CONFIG_ENV, "")
+
+
+class RawJSON5(str):
+    """A ``zenoh`` value given as JSON5 text (``--zenoh KEY=VALUE``), handed to zenoh as is."""
+
+
+def zenoh_json5(value: Any) -> str:
+    """The JSON5 text zenoh's ``Config.insert_json5`` gets for a passthrough value."""
+    return str(value) if isinstance(value, RawJSON5) else json.dumps(value)
+
+
+def check_zenoh_value(key: str, value: Any) -> None:
+    """``ConfigError`` naming ``zenoh.KEY`` unless zenoh accepts the value for the key.
+
+    zenoh itself parses the JSON5 and checks the key against its schema, on a
+    scratch config, so a bad value is refused at start with a clear message.
+    """
+    import zenoh
+
+    try:
+        zenoh.Config().insert_json5(key, zenoh_json5(value))
+    except Exception as exc:
+        raise ConfigError(f"zenoh.{key}: zenoh refused {str(value)!r}: "
+                          f"{zenoh_error_text(exc)}") from None
+
+
+def zenoh_error_text(exc: Exception) -> str:
+    """zenoh's error message without the Rust source location."""
+    text = str(exc)
+    cut = text.find(" at /")
+    return text[:cut] if cut > 0 else text
+
+
+def parse_zenoh_item(item: str) -> tuple[str, Any]:
+    """``--zenoh KEY=VALUE``: VALUE is JSON5 as zenoh parses it; a bare word is a string.
+
+    zenoh parses the value (``Config.insert_json5``), so every JSON5 form works
+    (``{enabled: false}``, ``'a'``, trailing commas, comments). A value that is
+    not JSON5 but that zenoh accepts as a string (``user=alice``) is that
+    string, as before. Anything else is a ``ConfigError`` naming the key.
+
+    >>> parse_zenoh_item("transport/link/tx/lease=5000")
+    ('transport/link/tx/lease', '5000')
+    >>> parse_zenoh_item("transport/auth/usrpwd/user=alice")
+    ('transport/auth/usrpwd/user', 'alice')
+    """
+    import zenoh
+
+    key, sep, text = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"--zenoh expects KEY=VALUE (VALUE in JSON5), got {item!r}")
+    try:
+        zenoh.Config().insert_json5(key, text)
+        return key, RawJSON5(text)
+    except Exception as exc:
+        first = exc
+    try:
+        zenoh.Config().insert_json5(key, json.dumps(text))
+        return key, text
+    except Exception:
+        pass
+    raise ConfigError(f"--zenoh {key}: zenoh refused {text!r}: {zenoh_error_text(first)}")

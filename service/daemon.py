@@ -29,6 +29,7 @@ from typing import Any
 
 import zenoh
 
+import frisch
 from frisch import wire
 
 from . import logs
@@ -39,6 +40,18 @@ from .publisher import Publisher
 from .queries import Queries
 from .registry import Registry
 from .snapshot import Snapshotter
+
+
+def _zenoh_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("eclipse-zenoh")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+ZENOH_VERSION = _zenoh_version()
 
 
 class Daemon:
@@ -59,10 +72,27 @@ class Daemon:
         self.queries = Queries(self.registry, config, status=self.status)
         self.publisher = Publisher(self.registry, config)
         self.metrics = Metrics(self.registry, self.publisher, config, status=self.status)
+        self._instrument()
         self.zsession: zenoh.Session | None = None
+        self.zenoh_id: str | None = None
         self._token: Any = None
         self._running = False
         self._stopped = False
+
+    def _instrument(self) -> None:
+        """Latency histograms: the queryable handlers and the ingest pass, timed.
+
+        Every ``Queries.on_<channel>`` is a complete handler and
+        ``IngestWorker.process`` is one pass; the instance attributes set here
+        wrap them (``Queries.declare`` and the worker look them up on the
+        instance), so the parts need no metrics code of their own.
+        """
+        q = self.queries
+        for channel in ("estimate", "create", "delete", "reset", "config", "stats", "status"):
+            handler = getattr(q, f"on_{channel}", None)
+            if handler is not None:
+                setattr(q, f"on_{channel}", self.metrics.timed_query(channel, handler))
+        self.ingest.process = self.metrics.timed_ingest(self.ingest.process)
 
     # ================================================================ lifecycle
     def start(self) -> Daemon:
@@ -75,11 +105,20 @@ class Daemon:
             sys.setswitchinterval(cfg.switch_interval)
         # 1. the sessions of the last snapshot, before anything can reach them (an
         #    unreadable file raises here: no zenoh session is open yet)
+        #    The snapshot path is this daemon's alone while it runs (a lock file next
+        #    to it): a second daemon on the same path raises SnapshotLocked here.
         if self.snapshots is not None:
-            self.snapshots.restore()
+            self.snapshots.lock()
+            try:
+                self.snapshots.restore()
+            except BaseException:
+                self.snapshots.unlock()
+                self._stopped = True
+                raise
         try:
             # 2. the zenoh session
             z = self.zsession = zenoh.open(cfg.zenoh_config())
+            self.zenoh_id = str(z.info.zid())
             # 3. samples: the subscriber and the ingest worker
             self.ingest.start(z)
             # 4. the queryables (estimate, lifecycle, stats, status)
@@ -96,11 +135,14 @@ class Daemon:
                 self.snapshots.start(z)
         except BaseException:
             self._stop_parts()
+            if self.snapshots is not None:
+                self.snapshots.unlock()
             self._stopped = True
             raise
         self._running = True
         logs.log("daemon_started", id=cfg.id, mode=cfg.mode, listen=",".join(cfg.listen),
-                 connect=",".join(cfg.connect), prefix=cfg.prefix, owns=",".join(cfg.owns))
+                 connect=",".join(cfg.connect), prefix=cfg.prefix, owns=",".join(cfg.owns),
+                 version=frisch.__version__, zenoh_id=self.zenoh_id)
         return self
 
     def stop(self) -> None:
@@ -120,6 +162,8 @@ class Daemon:
                 self.snapshots.write("stop")
             except Exception as exc:      # counted and logged by write()
                 logs.log("stop_failed", "error", part="snapshot", message=str(exc))
+        if self.snapshots is not None:
+            self.snapshots.unlock()
         self._running = False
         logs.log("daemon_stopped", id=self.cfg.id)
 
@@ -165,7 +209,9 @@ class Daemon:
         reg = self.registry
         now = time.time()
         out = {
-            "v": wire.VERSION, "id": cfg.id, "mode": cfg.mode, "prefix": cfg.prefix,
+            "v": wire.VERSION, "id": cfg.id, "version": frisch.__version__,
+            "zenoh_id": self.zenoh_id, "zenoh_version": ZENOH_VERSION,
+            "mode": cfg.mode, "prefix": cfg.prefix,
             "owns": list(cfg.owns), "uptime": now - self.started, "sessions": len(reg),
             "pid": os.getpid(), "host": socket.gethostname(),
             "counters": dict(reg.counters), "error_codes": dict(reg.error_codes),

@@ -1,36 +1,44 @@
-"""Structured logs: one line per event, ``key=value`` pairs (logfmt).
+"""Structured logs through the stdlib :mod:`logging`: one logfmt line per event.
 
-``event`` and, where there is one, ``session`` and ``code`` are always fields,
-so ``grep code=bad_width`` finds every such event. Repeated events of the same
-(event, session, code) are rate-limited to one line per second, with the count
-of suppressed lines on the next one.
+Every part logs on its module's logger (``frisch.service.ingest``,
+``frisch.service.snapshot``, ...), children of ``frisch``. A record carries
+``event`` and its fields (``record.event``, ``record.fields``); where there is
+one, ``session`` and ``code`` are fields, so ``grep code=bad_width`` finds
+every such event. The pieces are standard ones:
+
+* :class:`LogfmtFormatter` renders ``ts=... level=... event=... key=value ...``;
+* :class:`RateLimitFilter` (on every module logger, so it holds for any
+  handler) lets repeats of the same (event, session, code) through once per
+  second, with the count of the suppressed ones (``suppressed=N``) on the
+  next line;
+* ``frischd`` installs a stderr handler with that formatter
+  (:func:`install_handler`); an application that embeds
+  :class:`~frisch.service.Daemon` attaches its own handlers to the
+  ``frisch`` logger (or the root logger) instead. Without one, nothing is
+  printed (a ``NullHandler``, as for any library).
+
+``log(event, level, **fields)`` is the convenience the call sites use: it
+logs on the caller's module logger.
 """
 
 from __future__ import annotations
 
+import logging
 import sys
 import threading
-import time
 from typing import Any, TextIO
 
-LEVELS = {"debug": 10, "info": 20, "warn": 30, "error": 40}
-_level = LEVELS["info"]
+ROOT = "frisch"
+LEVELS = {"debug": logging.DEBUG, "info": logging.INFO, "warn": logging.WARNING,
+          "error": logging.ERROR}
+NAMES = {logging.DEBUG: "debug", logging.INFO: "info", logging.WARNING: "warn",
+         logging.ERROR: "error", logging.CRITICAL: "error"}
+MAX_KEYS = 10_000       # rate-limit entries kept (then forgotten at once)
+
+_root = logging.getLogger(ROOT)
+_root.addHandler(logging.NullHandler())
 _lock = threading.Lock()
-_last: dict[tuple, list[float]] = {}
-_stream = sys.stderr
-
-
-def set_level(name: str) -> None:
-    global _level
-    _level = LEVELS.get(name, 20)
-
-
-def set_stream(stream: TextIO) -> TextIO:
-    """Write log lines to ``stream`` from now on (default stderr); returns the previous one."""
-    global _stream
-    with _lock:
-        previous, _stream = _stream, stream
-    return previous
+_handler: logging.Handler | None = None     # the one install_handler() put up
 
 
 def _fmt(value: Any) -> str:
@@ -40,27 +48,153 @@ def _fmt(value: Any) -> str:
     return s
 
 
-def log(event: str, level: str = "info", *, limit_key: tuple | None = None, **fields: Any) -> None:
-    if LEVELS.get(level, 20) < _level:
-        return
-    now = time.time()
-    suppressed = 0
-    if limit_key is not None:
-        key = (event, *limit_key)
-        with _lock:
-            entry = _last.get(key)
-            if entry is not None and now - entry[0] < 1.0:
-                entry[1] += 1
-                return
-            if entry is not None:
-                suppressed = int(entry[1])
-            if len(_last) > 10_000:
-                _last.clear()
-            _last[key] = [now, 0]
-    parts = [f"ts={now:.3f}", f"level={level}", f"event={event}"]
+def logfmt(event: str, fields: dict[str, Any]) -> str:
+    """``event=E k=v ...`` (fields that are None are left out; values quoted as logfmt)."""
+    parts = [f"event={event}"]
     parts += [f"{k}={_fmt(v)}" for k, v in fields.items() if v is not None]
-    if suppressed:
-        parts.append(f"suppressed={suppressed}")
-    line = " ".join(parts)
+    return " ".join(parts)
+
+
+class RateLimitFilter(logging.Filter):
+    """At most one record per second per ``record.limit_key``; counts the others.
+
+    Records without a ``limit_key`` attribute pass. The record that passes
+    after suppressed ones gets ``record.suppressed = N``.
+    """
+
+    def __init__(self, interval: float = 1.0) -> None:
+        super().__init__()
+        self.interval = interval
+        self._last: dict[tuple, list[float]] = {}
+        self._lock = threading.Lock()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        key = getattr(record, "limit_key", None)
+        if key is None:
+            return True
+        now = record.created
+        with self._lock:
+            entry = self._last.get(key)
+            if entry is not None and now - entry[0] < self.interval:
+                entry[1] += 1
+                return False
+            if entry is not None and entry[1]:
+                record.suppressed = int(entry[1])
+            if len(self._last) >= MAX_KEYS:
+                self._last.clear()
+            self._last[key] = [now, 0]
+        return True
+
+
+class LogfmtFormatter(logging.Formatter):
+    """``ts=1700000000.123 level=warn event=bad_samples session=a code=bad_width ...``.
+
+    A record that did not come through :func:`log` (another library's, an
+    embedding application's) is shown as ``event=log logger=... message=...``.
+    """
+
+    def format(self, record: logging.LogRecord) -> str:
+        event = getattr(record, "event", None)
+        if event is None:
+            body = logfmt("log", {"logger": record.name, "message": record.getMessage()})
+        else:
+            body = logfmt(event, getattr(record, "fields", {}))
+        line = f"ts={record.created:.3f} level={NAMES.get(record.levelno, 'info')} {body}"
+        suppressed = getattr(record, "suppressed", 0)
+        if suppressed:
+            line += f" suppressed={suppressed}"
+        if record.exc_info and event is None:
+            line += " trace=" + _fmt(self.formatException(record.exc_info))
+        return line
+
+
+RATE_LIMIT = RateLimitFilter()
+_loggers: dict[str, logging.Logger] = {}
+
+
+def get_logger(name: str) -> logging.Logger:
+    """The logger ``name`` with the shared rate-limit filter (``frisch.service.x``)."""
+    lg = _loggers.get(name)
+    if lg is None:
+        lg = logging.getLogger(name if name.startswith(ROOT) else f"{ROOT}.{name}")
+        if RATE_LIMIT not in lg.filters:
+            lg.addFilter(RATE_LIMIT)
+        _loggers[name] = lg
+    return lg
+
+
+def log(event: str, level: str = "info", *, limit_key: tuple | None = None,
+        logger: str | None = None, **fields: Any) -> None:
+    """Log ``event`` with ``fields`` on the caller's module logger (or ``logger``).
+
+    ``limit_key`` (e.g. ``(session, code)``) rate-limits repeats of the event
+    with that key to one line per second.
+    """
+    if logger is None:
+        logger = sys._getframe(1).f_globals.get("__name__", ROOT)
+    lg = get_logger(logger)
+    levelno = LEVELS.get(level, logging.INFO)
+    if not lg.isEnabledFor(levelno):
+        return
+    extra = {"event": event, "fields": fields,
+             "limit_key": None if limit_key is None else (event, *limit_key)}
+    lg.log(levelno, "%s", _Lazy(event, fields), extra=extra, stacklevel=2)
+
+
+class _Lazy:
+    """The record's message (logfmt of the event), rendered only when a handler asks."""
+
+    __slots__ = ("event", "fields")
+
+    def __init__(self, event: str, fields: dict[str, Any]) -> None:
+        self.event, self.fields = event, fields
+
+    def __str__(self) -> str:
+        return logfmt(self.event, self.fields)
+
+
+def set_level(name: str) -> None:
+    """The level of every ``frisch`` logger: ``debug``, ``info``, ``warn`` or ``error``."""
+    _root.setLevel(LEVELS.get(name, logging.INFO))
+
+
+def install_handler(stream: TextIO | None = None, level: str | None = None) -> logging.Handler:
+    """frischd's handler: logfmt lines on ``stream`` (stderr) for the ``frisch`` loggers.
+
+    Installed once; a second call changes the stream (and level) of the same handler.
+    """
+    global _handler
     with _lock:
-        print(line, file=_stream, flush=True)
+        if _handler is None:
+            _handler = logging.StreamHandler(stream or sys.stderr)
+            _handler.setFormatter(LogfmtFormatter())
+            _root.addHandler(_handler)
+        elif stream is not None:
+            _handler.setStream(stream)
+    if level is not None:
+        set_level(level)
+    elif _root.level == logging.NOTSET:
+        set_level("info")
+    return _handler
+
+
+def remove_handler() -> None:
+    """Take frischd's handler off again (tests; an embedding application's choice)."""
+    global _handler
+    with _lock:
+        if _handler is not None:
+            _root.removeHandler(_handler)
+            _handler = None
+
+
+def set_stream(stream: TextIO) -> TextIO:
+    """Write frischd's log lines to ``stream`` from now on; returns the previous stream.
+
+    Installs frischd's handler if it is not installed yet.
+    """
+    handler = install_handler()
+    assert isinstance(handler, logging.StreamHandler)
+    with _lock:
+        previous = handler.stream
+        handler.setStream(stream)
+    return previous

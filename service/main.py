@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import os
 import select
 import signal
@@ -14,9 +13,12 @@ import threading
 import time
 from collections.abc import Iterator
 
+import frisch
+
 from . import logs
-from .config import ConfigError, DaemonConfig
+from .config import DEFAULT_LISTEN, ConfigError, DaemonConfig, parse_zenoh_item
 from .daemon import Daemon
+from .snapshot import SnapshotLocked
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 STOP_TIMEOUT = 60.0   # seconds: a stop that takes longer ends the process (exit status 1)
@@ -26,11 +28,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="frischd",
         description="Frisch daemon: errors-in-variables estimator sessions over zenoh. "
-                    "Without flags: a zenoh peer on tcp/127.0.0.1:7447, multicast scouting off.")
+                    f"Without flags: a zenoh peer on {DEFAULT_LISTEN}, multicast scouting off. "
+                    "zenoh's own logs: RUST_LOG=info (or debug) frischd.")
+    p.add_argument("--version", action="version", version=version_text())
     p.add_argument("--config", help="JSON config file (keys as in the README); flags override it")
     p.add_argument("--mode", choices=("peer", "router", "client"), help="zenoh mode (peer)")
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help="listen endpoint, repeatable (tcp/127.0.0.1:7447)")
+                   help=f"listen endpoint, repeatable ({DEFAULT_LISTEN})")
     p.add_argument("--no-listen", action="store_true", help="do not listen (client mode, tests)")
     p.add_argument("--connect", action="append", metavar="ENDPOINT",
                    help="connect endpoint, repeatable (e.g. a router)")
@@ -47,12 +51,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--snapshot-interval", type=float, metavar="SECONDS",
                    help="seconds between periodic snapshots; 0 = only on stop/request (30)")
     p.add_argument("--metrics", metavar="HOST:PORT",
-                   help="serve Prometheus text metrics on http://HOST:PORT/metrics (off)")
+                   help="serve Prometheus metrics on http://HOST:PORT/metrics, IPv4 or IPv6 "
+                        "(127.0.0.1:9464, [::1]:9464; off)")
+    p.add_argument("--metrics-estimates", metavar="KEYEXPR",
+                   help="export the estimates of the sessions matching KEYEXPR (relative to "
+                        "the prefix, e.g. 'plant-a/**') as frisch_estimate gauges (off)")
+    p.add_argument("--metrics-estimates-limit", type=int, metavar="N",
+                   help="at most N frisch_estimate series per scrape (10000)")
     p.add_argument("--limit", action="append", metavar="NAME=VALUE",
                    help="override a limit, repeatable, e.g. --limit max_sessions=1000")
-    p.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 config file to start from")
-    p.add_argument("--zenoh", action="append", metavar="KEY=JSON",
-                   help="passthrough zenoh config key, e.g. transport/auth/usrpwd/user='\"a\"'")
+    p.add_argument("--zenoh-config", metavar="FILE",
+                   help="zenoh JSON5 config file to start from (default: $ZENOH_CONFIG)")
+    p.add_argument("--zenoh", action="append", metavar="KEY=VALUE",
+                   help="passthrough zenoh config key, VALUE in JSON5, repeatable, e.g. "
+                        "--zenoh transport/link/tx/lease=5000 --zenoh "
+                        "'scouting/gossip={enabled: false}'")
     p.add_argument("--log-level", choices=("debug", "info", "warn", "error"))
     p.add_argument("--demo", action="store_true",
                    help="also create demo sessions, feed them and print live estimates")
@@ -85,6 +98,10 @@ def config_from_args(args: argparse.Namespace) -> DaemonConfig:
         cfg.snapshot_interval = args.snapshot_interval
     if args.metrics is not None:
         cfg.metrics = args.metrics
+    if args.metrics_estimates is not None:
+        cfg.metrics_estimates = args.metrics_estimates
+    if args.metrics_estimates_limit is not None:
+        cfg.metrics_estimates_limit = args.metrics_estimates_limit
     for item in args.limit or []:
         key, sep, value = item.partition("=")
         if not sep:
@@ -93,13 +110,8 @@ def config_from_args(args: argparse.Namespace) -> DaemonConfig:
     if args.zenoh_config:
         cfg.zenoh_config_file = args.zenoh_config
     for item in args.zenoh or []:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ConfigError(f"--zenoh expects KEY=JSON, got {item!r}")
-        try:
-            cfg.zenoh[key] = json.loads(value)
-        except json.JSONDecodeError:
-            cfg.zenoh[key] = value
+        key, value = parse_zenoh_item(item)
+        cfg.zenoh[key] = value
     if args.log_level:
         cfg.log_level = args.log_level
     if args.demo:
@@ -202,18 +214,43 @@ def stop_demo(proc: subprocess.Popen, timeout: float = 3.0) -> None:
         proc.wait(timeout)
 
 
+def version_text() -> str:
+    """``frischd 0.2.0 (wire 1, zenoh 1.10.2)``."""
+    from frisch import wire
+
+    from .daemon import ZENOH_VERSION
+
+    return f"%(prog)s {frisch.__version__} (wire {wire.VERSION}, zenoh {ZENOH_VERSION})"
+
+
+def init_zenoh_log(default: str = "error") -> None:
+    """zenoh's own logs, as in zenoh's examples: ``RUST_LOG`` if set, else ``default``."""
+    import zenoh
+
+    try:
+        zenoh.init_log_from_env_or(default)
+    except Exception:      # already initialised (an embedding process): keep its choice
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    init_zenoh_log()
     try:
         cfg = config_from_args(args)
         cfg.validate()
     except (ConfigError, ValueError, OSError) as exc:
         print(f"frischd: {exc}", file=sys.stderr)
         return 2
+    logs.install_handler(sys.stderr, cfg.log_level)
     with stop_signals(restore=False) as wakeup:
         daemon = Daemon(cfg)
         try:
             daemon.start()
+        except SnapshotLocked as exc:
+            logs.log("start_failed", "error", code="snapshot_locked", message=str(exc))
+            print(f"frischd: cannot start: {exc}", file=sys.stderr)
+            return 2
         except Exception as exc:
             logs.log("start_failed", "error", message=str(exc))
             print(f"frischd: cannot start: {exc}", file=sys.stderr)

@@ -1,36 +1,77 @@
-"""Metrics: rates over the last second, on the status key and as Prometheus text.
+"""Metrics: rates on the status key, and a Prometheus endpoint through ``prometheus_client``.
 
 Every figure is read from counters the daemon keeps anyway (no work on the
 samples path): a sampler thread turns the counters into per-second rates once
-a second, ``status()`` adds them to the daemon's status reply, and
-``prometheus()`` renders the same values in the Prometheus text exposition
-format for the optional HTTP endpoint (``--metrics HOST:PORT``, path
-``/metrics``; bind it to 127.0.0.1 or a private interface).
+a second, ``status()`` adds them to the daemon's status reply, and the
+Prometheus endpoint (``--metrics HOST:PORT``, path ``/metrics``, IPv4 or IPv6:
+``127.0.0.1:9464``, ``[::1]:9464``; bind it to loopback or a private
+interface) renders the same values at scrape time.
+
+Each daemon has its own :class:`prometheus_client.CollectorRegistry` (several
+daemons can run in one process) holding:
+
+* :class:`DaemonCollector`, a custom collector over the daemon's status
+  (counters, rates, ingest figures, snapshots, identity and version);
+* prometheus_client's ``ProcessCollector`` (``process_*``: CPU, memory, fds);
+* two histograms, query latency by channel and ingest-pass latency, fed by
+  :meth:`Metrics.observe_query` / :meth:`Metrics.observe_ingest_pass`;
+* with ``--metrics-estimates KEYEXPR``, :class:`EstimateCollector`: the
+  estimate values of the matching sessions as ``frisch_estimate`` gauges,
+  at most ``metrics_estimates_limit`` series.
 """
 
 from __future__ import annotations
 
+import functools
 import math
+import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
+
+from prometheus_client import CollectorRegistry, Histogram, ProcessCollector, generate_latest
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metric
+from prometheus_client.registry import Collector
+
+from frisch import wire
 
 from . import logs
 from .config import DaemonConfig
 from .publisher import Publisher
 from .registry import Registry
+from .replies import estimate_payload
 
 RATE_COUNTERS = ("messages", "samples", "queries", "publications", "errors")
 WINDOW = 1.0
+CONTENT_TYPE = "text/plain; version=0.0.4; charset=utf-8"
+# seconds; a query answered from the cache takes ~0.1 ms, a solve up to the budget
+QUERY_BUCKETS = (0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1,
+                 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
+INGEST_BUCKETS = (0.00005, 0.0001, 0.00025, 0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05,
+                  0.1, 0.25, 0.5, 1.0, 2.5, 5.0)
+ESTIMATE_MAX_AGE = 1.0   # seconds: a cached estimate this fresh is exported as is
+COUNTERS_HELP = (("messages", "Sample messages received for owned sessions."),
+                 ("samples", "Sample rows accepted."),
+                 ("queries", "Queries answered (estimate and lifecycle)."),
+                 ("publications", "Estimate publications."),
+                 ("creates", "Sessions created (including restored)."),
+                 ("deletes", "Sessions deleted."),
+                 ("not_owned", "Lifecycle requests for names another daemon owns."),
+                 ("errors", "Errors of every code."))
+# the status's ``ingest`` figures: counters (monotonic) vs gauges
+INGEST_COUNTERS = {"backpressure_waits": "Ingest passes that left samples waiting in "
+                                         "zenoh's channel (back-pressure).",
+                   "passes": "Ingest worker passes.",
+                   "busy_seconds": "Seconds the ingest worker spent applying samples."}
 
 
 class Metrics:
-    """Rates of ``registry``'s counters, and the Prometheus rendering of ``status()``.
+    """Rates of ``registry``'s counters, and the Prometheus registry of one daemon.
 
-    ``status`` is the daemon's whole status reply (the Prometheus text is
-    rendered from it); ``publisher`` gives the publication lag and cycle.
+    ``status`` is the daemon's whole status reply (the Prometheus collector
+    reads it at scrape time); ``publisher`` gives the publication lag and cycle.
     """
 
     def __init__(self, registry: Registry, publisher: Publisher, config: DaemonConfig,
@@ -50,6 +91,56 @@ class Metrics:
         self._thread: threading.Thread | None = None
         self.server: ThreadingHTTPServer | None = None
         self._server_thread: threading.Thread | None = None
+        # the Prometheus side: one private registry per daemon
+        self.prom = CollectorRegistry(auto_describe=True)
+        self.prom.register(DaemonCollector(self))
+        ProcessCollector(registry=self.prom)
+        self.query_seconds = Histogram(
+            "frisch_query_seconds", "Time to answer a query, by channel (estimate, create, "
+            "delete, reset, config, stats, status).", ["channel"], buckets=QUERY_BUCKETS,
+            registry=self.prom)
+        self.ingest_pass_seconds = Histogram(
+            "frisch_ingest_pass_seconds", "Time of one ingest worker pass (decode, validate, "
+            "update every session of the pass).", buckets=INGEST_BUCKETS, registry=self.prom)
+        self.estimates: EstimateCollector | None = None
+        if config.metrics_estimates:
+            self.estimates = EstimateCollector(registry, config)
+            self.prom.register(self.estimates)
+
+    # --------------------------------------------------------- instrumentation
+    def observe_query(self, channel: str, seconds: float) -> None:
+        """One query of ``channel`` answered in ``seconds`` (latency histogram)."""
+        self.query_seconds.labels(channel).observe(seconds)
+
+    def observe_ingest_pass(self, seconds: float) -> None:
+        """One ingest pass took ``seconds`` (latency histogram)."""
+        self.ingest_pass_seconds.observe(seconds)
+
+    def timed_query(self, channel: str, handler: Callable[[Any], None]) -> Callable[[Any], None]:
+        """``handler`` (a queryable callback) timed into the query histogram."""
+        observe = self.query_seconds.labels(channel).observe
+
+        @functools.wraps(handler)
+        def timed(query: Any) -> None:
+            t0 = time.perf_counter()
+            try:
+                handler(query)
+            finally:
+                observe(time.perf_counter() - t0)
+        return timed
+
+    def timed_ingest(self, process: Callable[[Any], None]) -> Callable[[Any], None]:
+        """``process`` (one ingest pass over a batch) timed into the ingest histogram."""
+        observe = self.ingest_pass_seconds.observe
+
+        @functools.wraps(process)
+        def timed(batch: Any) -> None:
+            t0 = time.perf_counter()
+            try:
+                process(batch)
+            finally:
+                observe(time.perf_counter() - t0)
+        return timed
 
     # ------------------------------------------------------------------ rates
     def _counts(self) -> dict[str, int]:
@@ -75,18 +166,17 @@ class Metrics:
     def start(self) -> None:
         """The sampler thread, and the HTTP endpoint when an address is configured."""
         self.reset_window()
+        self._stop.clear()
         self._thread = threading.Thread(target=self._loop, name="frischd-metrics", daemon=True)
         self._thread.start()
-        addr = self.address
-        if addr:
-            host, _, port = addr.rpartition(":")
-            self.server = ThreadingHTTPServer((host.strip("[]"), int(port)),
-                                              _handler_for(self))
-            self.server.daemon_threads = True
+        if self.address:
+            host, port = split_address(self.address)
+            self.server = _server_for(host, port, _handler_for(self))
             self._server_thread = threading.Thread(target=self.server.serve_forever,
                                                    name="frischd-metrics-http", daemon=True)
             self._server_thread.start()
-            logs.log("metrics_listening", address=f"{host}:{self.server.server_address[1]}")
+            shown = f"[{host}]" if ":" in host else host
+            logs.log("metrics_listening", address=f"{shown}:{self.server.server_address[1]}")
 
     def stop(self) -> None:
         self._stop.set()
@@ -110,81 +200,219 @@ class Metrics:
     def status(self) -> dict[str, Any]:
         """The ``metrics`` part of the daemon's status reply."""
         reg = self.registry
-        return {"metrics": {
+        out = {
             **{k: round(v, 3) for k, v in self.rates.items()},
             "sessions": len(reg),
             "state_bytes": reg.state_bytes,
             "publication_lag_s": self.publication_lag(),
             "publish_cycle_s": self.publisher.cycle,
             "window_s": self.window,
-        }}
+        }
+        if self.estimates is not None:
+            out["estimate_series"] = self.estimates.series
+            out["estimate_series_dropped"] = self.estimates.dropped
+        return {"metrics": out}
 
     def prometheus(self) -> str:
-        """The Prometheus text exposition format (version 0.0.4)."""
-        st = self._status()
-        out: list[str] = []
+        """The Prometheus text exposition format (version 0.0.4) of this daemon's registry."""
+        return generate_latest(self.prom).decode()
 
-        def metric(name: str, kind: str, help_: str, samples: list[tuple[str, float]]) -> None:
-            out.append(f"# HELP frisch_{name} {help_}")
-            out.append(f"# TYPE frisch_{name} {kind}")
-            for labels, value in samples:
-                out.append(f"frisch_{name}{labels} {_num(value)}")
 
-        info = (f'{{daemon="{_esc(self.daemon_id)}",mode="{self.mode}",'
-                f'prefix="{_esc(self.prefix)}"}}')
-        metric("info", "gauge", "Daemon identity (always 1).", [(info, 1)])
-        metric("uptime_seconds", "gauge", "Seconds since the daemon started.",
-               [("", st["uptime"])])
-        metric("sessions", "gauge", "Sessions held by this daemon.", [("", st["sessions"])])
-        metric("state_bytes", "gauge", "Estimator state of all sessions (at creation).",
-               [("", self.registry.state_bytes)])
+# ------------------------------------------------------------------ collectors
+class DaemonCollector(Collector):
+    """The daemon's status as Prometheus families, read at scrape time."""
+
+    def __init__(self, metrics: Metrics) -> None:
+        self.m = metrics
+
+    def describe(self) -> list[Metric]:
+        return []          # families depend on the status (snapshots on or off)
+
+    def collect(self) -> Iterator[Metric]:
+        m = self.m
+        st = m._status()
+        info = GaugeMetricFamily("frisch_info", "Daemon identity (always 1).",
+                                 labels=["daemon", "mode", "prefix"])
+        info.add_metric([m.daemon_id, m.mode, m.prefix], 1)
+        yield info
+        build = GaugeMetricFamily("frisch_build_info",
+                                  "Versions and zenoh id of the daemon (always 1).",
+                                  labels=["daemon", "version", "wire", "zenoh_id",
+                                          "zenoh_version"])
+        build.add_metric([m.daemon_id, str(st.get("version", "")), str(st.get("v", "")),
+                          str(st.get("zenoh_id") or ""), str(st.get("zenoh_version", ""))], 1)
+        yield build
+        yield _gauge("frisch_uptime_seconds", "Seconds since the daemon started.",
+                     st["uptime"])
+        yield _gauge("frisch_sessions", "Sessions held by this daemon.", st["sessions"])
+        yield _gauge("frisch_state_bytes", "Estimator state of all sessions (at creation).",
+                     m.registry.state_bytes)
         c = st["counters"]
-        for key, help_ in (("messages", "Sample messages received for owned sessions."),
-                           ("samples", "Sample rows accepted."),
-                           ("queries", "Queries answered (estimate and lifecycle)."),
-                           ("publications", "Estimate publications."),
-                           ("creates", "Sessions created (including restored)."),
-                           ("deletes", "Sessions deleted."),
-                           ("not_owned", "Lifecycle requests for names another daemon owns."),
-                           ("errors", "Errors of every code.")):
-            metric(f"{key}_total", "counter", help_, [("", c.get(key, 0))])
-        codes = sorted(st["error_codes"].items())
-        metric("errors_by_code_total", "counter", "Errors by machine-readable code.",
-               [(f'{{code="{_esc(k)}"}}', v) for k, v in codes])
-        m = st.get("metrics", {})
+        for key, help_ in COUNTERS_HELP:
+            yield CounterMetricFamily(f"frisch_{key}", help_, value=c.get(key, 0))
+        by_code = CounterMetricFamily("frisch_errors_by_code",
+                                      "Errors by machine-readable code.", labels=["code"])
+        for code, count in sorted(st["error_codes"].items()):
+            by_code.add_metric([code], count)
+        yield by_code
+        rates = st.get("metrics", {})
         for key in RATE_COUNTERS:
-            metric(f"{key}_per_second", "gauge", f"{key} per second over the last window.",
-                   [("", m.get(f"{key}_per_s", 0.0))])
-        metric("publication_lag_seconds", "gauge",
-               "Age of the stalest update not yet published (or of the last pass).",
-               [("", m.get("publication_lag_s", 0.0))])
-        metric("publish_cycle_seconds", "gauge", "Duration of the last publication pass.",
-               [("", m.get("publish_cycle_s", 0.0))])
+            yield _gauge(f"frisch_{key}_per_second", f"{key} per second over the last window.",
+                         rates.get(f"{key}_per_s", 0.0))
+        yield _gauge("frisch_publication_lag_seconds",
+                     "Age of the stalest update not yet published (or of the last pass).",
+                     rates.get("publication_lag_s", 0.0))
+        yield _gauge("frisch_publish_cycle_seconds", "Duration of the last publication pass.",
+                     rates.get("publish_cycle_s", 0.0))
+        for key, value in (st.get("ingest") or {}).items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                continue
+            if key in INGEST_COUNTERS:
+                yield CounterMetricFamily(f"frisch_ingest_{key}", INGEST_COUNTERS[key],
+                                          value=value)
+            else:
+                yield _gauge(f"frisch_ingest_{key}", f"Ingest figure {key} of the status.",
+                             value)
         snap = st.get("snapshot")
         if snap is not None:
-            metric("snapshot_age_seconds", "gauge",
-                   "Seconds since the last snapshot was written (NaN: none yet).",
-                   [("", math.nan if snap["age"] is None else snap["age"])])
-            metric("snapshots_total", "counter", "Snapshots written.", [("", snap["count"])])
-            metric("snapshot_failures_total", "counter", "Snapshot writes that failed.",
-                   [("", snap["failures"])])
-            metric("snapshot_bytes", "gauge", "Size of the last snapshot.",
-                   [("", snap["last_bytes"] or 0)])
-            metric("snapshot_seconds", "gauge", "Duration of the last snapshot write.",
-                   [("", snap["last_seconds"] or 0.0)])
-        return "\n".join(out) + "\n"
+            yield _gauge("frisch_snapshot_age_seconds",
+                         "Seconds since the last snapshot was written (NaN: none yet).",
+                         math.nan if snap["age"] is None else snap["age"])
+            yield CounterMetricFamily("frisch_snapshots", "Snapshots written.",
+                                      value=snap["count"])
+            yield CounterMetricFamily("frisch_snapshot_failures",
+                                      "Snapshot writes that failed.", value=snap["failures"])
+            yield _gauge("frisch_snapshot_bytes", "Size of the last snapshot.",
+                         snap["last_bytes"] or 0)
+            yield _gauge("frisch_snapshot_seconds", "Duration of the last snapshot write.",
+                         snap["last_seconds"] or 0.0)
+        if m.estimates is not None:
+            e = m.estimates
+            yield _gauge("frisch_estimate_series", "frisch_estimate series exported by the "
+                         "last scrape.", e.series)
+            yield _gauge("frisch_estimate_series_dropped", "frisch_estimate series left out "
+                         "of the last scrape (over metrics_estimates_limit).", e.dropped)
+            yield CounterMetricFamily("frisch_estimate_series_dropped",
+                                      "frisch_estimate series left out, summed over scrapes.",
+                                      value=e.dropped_total)
 
 
-def _num(value: float) -> str:
-    if isinstance(value, float) and math.isnan(value):
-        return "NaN"
-    if isinstance(value, float) and math.isinf(value):
-        return "+Inf" if value > 0 else "-Inf"
-    return repr(float(value)) if isinstance(value, float) else str(int(value))
+def _gauge(name: str, help_: str, value: float) -> GaugeMetricFamily:
+    return GaugeMetricFamily(name, help_, value=value)
 
 
-def _esc(text: str) -> str:
-    return text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+class EstimateCollector(Collector):
+    """``frisch_estimate{session,key,index}``: estimate values of the opted-in sessions.
+
+    The sessions are those whose name matches ``config.metrics_estimates``
+    (a key expression relative to the prefix). Every numeric value of an
+    estimate is a series: a scalar has ``index=""``, a vector component
+    ``index="i"``, a matrix entry ``index="i,j"`` (booleans are 0/1; strings,
+    maps and nulls are left out). At most ``config.metrics_estimates_limit``
+    series are exported per scrape; past it, sessions are left out whole
+    (in name order), counted in ``dropped`` and logged.
+
+    Values come from the session's cached estimate reply when it is at most
+    :data:`ESTIMATE_MAX_AGE` seconds old or current (the publisher refreshes
+    it every ``publish_interval``); otherwise the reply is built once and
+    cached for queries too.
+    """
+
+    def __init__(self, registry: Registry, config: DaemonConfig) -> None:
+        self.registry = registry
+        self.daemon_id = config.id
+        self.key = wire.channel_key(config.prefix, config.metrics_estimates, "estimate")
+        self.limit = config.metrics_estimates_limit
+        self.max_age = ESTIMATE_MAX_AGE
+        self.series = 0
+        self.dropped = 0
+        self.dropped_total = 0
+        self._lock = threading.Lock()
+
+    def describe(self) -> list[Metric]:
+        return []
+
+    def collect(self) -> Iterator[Metric]:
+        fam = GaugeMetricFamily("frisch_estimate", "Estimate values of the sessions matching "
+                                "--metrics-estimates (scalars: index=\"\"; vectors: "
+                                "index=\"i\"; matrices: index=\"i,j\").",
+                                labels=["session", "key", "index"])
+        with self._lock:
+            series = dropped = 0
+            sessions = sorted(self.registry.matching(self.key, "estimate"), key=lambda s: s.name)
+            for sess in sessions:
+                try:
+                    body = wire.decode(estimate_payload(sess, self.daemon_id,
+                                                        self.max_age).to_bytes())
+                    rows = list(flatten_estimate(body.get("estimate") or {}))
+                except Exception as exc:     # a session that cannot answer: left out
+                    logs.log("metrics_failed", "error", limit_key=(sess.name,),
+                             session=sess.name, code="internal", message=repr(exc))
+                    continue
+                if series + len(rows) > self.limit:
+                    dropped += len(rows)
+                    continue
+                series += len(rows)
+                for key, index, value in rows:
+                    fam.add_metric([sess.name, key, index], value)
+            self.series, self.dropped = series, dropped
+            self.dropped_total += dropped
+        if dropped:
+            logs.log("metrics_estimates_limit", "warn", limit_key=("estimates",),
+                     code="limit_exceeded", limit=self.limit, exported=series, dropped=dropped)
+        yield fam
+
+
+def flatten_estimate(est: dict[str, Any]) -> Iterator[tuple[str, str, float]]:
+    """``(key, index, value)`` for every number in an estimate (see :class:`EstimateCollector`).
+
+    >>> list(flatten_estimate({"theta": [1.5, 2.0], "samples": 3, "kind": "x", "ok": True,
+    ...                        "P": [[1, 0]], "stream": {"samples": 3}}))
+    [('theta', '0', 1.5), ('theta', '1', 2.0), ('samples', '', 3.0), ('ok', '', 1.0), \
+('P', '0,0', 1.0), ('P', '0,1', 0.0)]
+    """
+    for key, value in est.items():
+        if key == "stream":
+            continue
+        if _is_number(value):
+            yield key, "", float(value)
+        elif isinstance(value, (list, tuple)):
+            for i, item in enumerate(value):
+                if _is_number(item):
+                    yield key, str(i), float(item)
+                elif isinstance(item, (list, tuple)):
+                    for j, x in enumerate(item):
+                        if _is_number(x):
+                            yield key, f"{i},{j}", float(x)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, str)
+
+
+# ------------------------------------------------------------------ HTTP server
+def split_address(address: str) -> tuple[str, int]:
+    """``HOST:PORT`` or ``[IPv6]:PORT`` -> ``(host, port)``.
+
+    >>> split_address("127.0.0.1:9464"), split_address("[::1]:9464")
+    (('127.0.0.1', 9464), ('::1', 9464))
+    """
+    host, _, port = address.rpartition(":")
+    return host.strip("[]"), int(port)
+
+
+def _server_for(host: str, port: int, handler: type[BaseHTTPRequestHandler]
+                ) -> ThreadingHTTPServer:
+    """A threading HTTP server bound to ``host`` in its own address family (IPv4 or IPv6)."""
+    infos = socket.getaddrinfo(host or None, port, type=socket.SOCK_STREAM,
+                               flags=socket.AI_PASSIVE)
+    family, _, _, _, sockaddr = infos[0]
+
+    class Server(ThreadingHTTPServer):
+        address_family = family
+        daemon_threads = True
+
+    return Server(sockaddr[:2], handler)
 
 
 def _handler_for(metrics: Metrics) -> type[BaseHTTPRequestHandler]:
@@ -194,13 +422,13 @@ def _handler_for(metrics: Metrics) -> type[BaseHTTPRequestHandler]:
                 self.send_error(404)
                 return
             try:
-                body = metrics.prometheus().encode()
+                body = generate_latest(metrics.prom)
             except Exception as exc:
                 logs.log("metrics_failed", "error", code="internal", message=repr(exc))
                 self.send_error(500)
                 return
             self.send_response(200)
-            self.send_header("Content-Type", "text/plain; version=0.0.4; charset=utf-8")
+            self.send_header("Content-Type", CONTENT_TYPE)
             self.send_header("Content-Length", str(len(body)))
             self.end_headers()
             self.wfile.write(body)

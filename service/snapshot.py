@@ -22,6 +22,8 @@ later snapshot, so a configuration change never silently deletes data.
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
 import struct
 import threading
@@ -33,6 +35,8 @@ from frisch import estimators, wire
 
 from . import logs
 from .config import DaemonConfig
+from .errors import DaemonError
+from .limits import check_config
 from .registry import Registry
 
 if TYPE_CHECKING:
@@ -48,6 +52,59 @@ _LEN = struct.Struct("<QI")
 
 class SnapshotError(Exception):
     """A snapshot file that cannot be read (corrupt, truncated, wrong format)."""
+
+
+class SnapshotLocked(SnapshotError):
+    """Another daemon holds the snapshot path (its lock file is locked)."""
+
+
+def lock_path(path: str) -> str:
+    """The lock file of a snapshot path: ``<path>.lock`` next to it."""
+    return f"{path}.lock"
+
+
+class PathLock:
+    """An exclusive ``fcntl.flock`` on ``<path>.lock``, held while a daemon runs.
+
+    The kernel releases it when the process dies (even by ``kill -9``), so a
+    crash never leaves a stale lock. The file itself stays (it holds the pid
+    of the last holder); removing it would race with a daemon starting.
+    """
+
+    def __init__(self, path: str) -> None:
+        self.path = lock_path(path)
+        self._fd: int | None = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def acquire(self) -> None:
+        """Take the lock, or raise :class:`SnapshotLocked` naming the holder's pid."""
+        if self._fd is not None:
+            return
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = ""
+            with contextlib.suppress(OSError):
+                holder = os.pread(fd, 64, 0).decode(errors="replace").strip()
+            os.close(fd)
+            raise SnapshotLocked(
+                f"snapshot {self.path[:-5]!r} is in use by another daemon"
+                f"{f' (pid {holder})' if holder else ''}: lock file {self.path!r} is locked; "
+                "give each daemon its own --snapshot path") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            with contextlib.suppress(OSError):
+                fcntl.flock(fd, fcntl.LOCK_UN)
+            os.close(fd)
 
 
 # ------------------------------------------------------------------ records
@@ -79,6 +136,22 @@ def apply_record(sess: Session, rec: dict[str, Any]) -> None:
         sess.published_version = -1          # publish the restored estimate once
         sess.created = float(rec.get("created", sess.created))
         sess.last_update = float(rec.get("last_update", 0.0))
+
+
+def _valid_name(name: str) -> bool:
+    try:
+        wire.check_name(name)
+    except ValueError:
+        return False
+    return True
+
+
+def check_restorable(est: estimators.Estimator, reg: Registry) -> None:
+    """The limits of a create, for a restored estimator (``DaemonError`` with its code)."""
+    check_config(est.config.to_dict(), reg.limits)
+    if est.width > reg.limits.max_width:
+        raise DaemonError("limit_exceeded",
+                          f"row width {est.width} exceeds max_width {reg.limits.max_width}")
 
 
 # -------------------------------------------------------------------- files
@@ -126,17 +199,19 @@ def write_atomic(path: str, data: bytes) -> None:
     tmp = os.path.join(directory, f".{os.path.basename(path)}.{os.getpid()}.tmp")
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     try:
-        view = memoryview(data)
-        while view:
-            n = os.write(fd, view)
-            view = view[n:]
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    try:
+        try:
+            view = memoryview(data)
+            while view:
+                n = os.write(fd, view)
+                view = view[n:]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     except BaseException:
-        os.unlink(tmp)
+        # a failed write (disk full, I/O error) leaves no temporary file behind
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
         raise
     dfd = os.open(directory, os.O_RDONLY)
     try:
@@ -171,6 +246,15 @@ class Snapshotter:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._queryable: zenoh.Queryable | None = None
+        self._lock = PathLock(self.path)
+
+    # ------------------------------------------------------------------- lock
+    def lock(self) -> None:
+        """Hold the snapshot path (``<path>.lock``); :class:`SnapshotLocked` if another has it."""
+        self._lock.acquire()
+
+    def unlock(self) -> None:
+        self._lock.release()
 
     # ---------------------------------------------------------------- restore
     def restore(self) -> dict[str, Any]:
@@ -189,12 +273,15 @@ class Snapshotter:
         reg = self.registry
         restored = 0
         carried: list[dict[str, Any]] = []
+        reasons: dict[str, str] = {}
         # records carried by an earlier daemon get another chance here
         for rec in [*(doc.get("sessions") or []), *(doc.get("carried") or [])]:
-            name = rec.get("name")
+            name = rec.get("name") if isinstance(rec, dict) else None
             why = None
-            if not isinstance(name, str):
+            if not isinstance(rec, dict) or not isinstance(name, str):
                 why = "bad_record"
+            elif not _valid_name(name):
+                why = "bad_name"           # the checks of create: never a live ctl/* session
             elif not reg.owns(name):
                 why = "not_owned"
             elif name in reg:
@@ -203,6 +290,7 @@ class Snapshotter:
                 try:
                     state = record_state(rec)
                     est = estimators.from_state(state)
+                    check_restorable(est, reg)
                     sess = reg.insert(name, est)
                     apply_record(sess, rec)
                     restored += 1
@@ -212,11 +300,14 @@ class Snapshotter:
                              message=str(exc))
             if why is not None:
                 carried.append(rec)
+                if len(reasons) < 100:
+                    reasons[str(name)] = why
                 logs.log("snapshot_carried", "warn", session=name, code=why)
         self.carried = carried
         self.restored = {"sessions": restored, "carried": len(carried),
                          "seconds": time.perf_counter() - t0, "file": True,
-                         "time": doc.get("time"), "daemon": doc.get("daemon")}
+                         "time": doc.get("time"), "daemon": doc.get("daemon"),
+                         "carried_reasons": reasons}
         logs.log("snapshot_restored", path=self.path, sessions=restored, carried=len(carried),
                  seconds=f"{self.restored['seconds']:.4f}", written_by=doc.get("daemon"))
         return self.restored
@@ -230,7 +321,8 @@ class Snapshotter:
                 records = [session_record(s) for s in self.registry.sessions()]
                 live = {r["name"] for r in records}
                 # a session created since under a carried name replaces the old record
-                self.carried = [r for r in self.carried if r.get("name") not in live]
+                self.carried = [r for r in self.carried
+                                if not (isinstance(r, dict) and r.get("name") in live)]
                 doc = {"magic": MAGIC, "format": FORMAT, "daemon": self.daemon_id,
                        "prefix": self.prefix, "owns": list(self.owns), "time": time.time(),
                        "sessions": records, "carried": self.carried}

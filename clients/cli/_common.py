@@ -13,14 +13,37 @@ from frisch.clients import DEFAULT_ENDPOINT, Client
 def common_parser() -> argparse.ArgumentParser:
     """The parent parser of every command that talks to a daemon."""
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--connect", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
-                        help=f"zenoh endpoint of a daemon or router ({DEFAULT_ENDPOINT})")
+    common.add_argument("--connect", action=ConnectAction, default=DEFAULT_ENDPOINT,
+                        metavar="ENDPOINT",
+                        help=f"zenoh endpoint of a daemon or router, repeatable: zenoh tries "
+                             f"each ({DEFAULT_ENDPOINT})")
     common.add_argument("--prefix", default=wire.DEFAULT_PREFIX, help="key prefix (frisch)")
     common.add_argument("--timeout", type=float, default=5.0, help="query timeout, seconds")
     common.add_argument("--zenoh-config", metavar="FILE", default="",
-                        help="zenoh JSON5 config to start from (credentials, TLS); "
-                             "--connect and client mode are applied on top")
+                        help="zenoh JSON5 config to start from (credentials, TLS; default: "
+                             "$ZENOH_CONFIG); --connect and client mode are applied on top")
     return common
+
+
+class ConnectAction(argparse.Action):
+    """``--connect EP``, repeatable: one flag gives a string (as before), several a list.
+
+    >>> p = argparse.ArgumentParser(); _ = p.add_argument("--connect", action=ConnectAction,
+    ...                                                   default="tcp/127.0.0.1:7450")
+    >>> p.parse_args([]).connect, p.parse_args(["--connect", "tcp/a:1"]).connect
+    ('tcp/127.0.0.1:7450', 'tcp/a:1')
+    >>> p.parse_args(["--connect", "tcp/a:1", "--connect", "tcp/b:2"]).connect
+    ['tcp/a:1', 'tcp/b:2']
+    """
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:  # noqa: ARG002
+        if not getattr(namespace, "_connect_given", False):
+            namespace._connect_given = True          # the first flag replaces the default
+            setattr(namespace, self.dest, values)
+            return
+        current = getattr(namespace, self.dest)
+        setattr(namespace, self.dest, [*(current if isinstance(current, list) else [current]),
+                                       values])
 
 
 def client_from(args: argparse.Namespace) -> Client:

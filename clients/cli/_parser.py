@@ -6,6 +6,8 @@ import argparse
 import os
 import sys
 
+import frisch
+from frisch import wire
 from frisch.clients import FrischError
 from frisch.clients.view import add_watch_arguments
 
@@ -33,7 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
     """Every ``frisch`` subcommand; each sets ``func``, the ``cmd_*`` that runs it."""
     common = common_parser()
     p = argparse.ArgumentParser(prog="frisch", description="Frisch client: sessions, feeds, "
-                                "estimates, live views, benchmarks and load tests.")
+                                "estimates, live views, benchmarks and load tests. zenoh's own "
+                                "logs: RUST_LOG=info (or debug) frisch ...")
+    p.add_argument("--version", action="version", version=version_text())
     sub = p.add_subparsers(dest="command", required=True)
 
     s = sub.add_parser("create", parents=[common], help="create a session")
@@ -114,9 +118,31 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def version_text() -> str:
+    """``frisch 0.2.0 (wire 1, zenoh 1.10.2)``."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        zv = version("eclipse-zenoh")
+    except PackageNotFoundError:
+        zv = "unknown"
+    return f"%(prog)s {frisch.__version__} (wire {wire.VERSION}, zenoh {zv})"
+
+
+def init_zenoh_log(default: str = "error") -> None:
+    """zenoh's own logs as in zenoh's examples: ``RUST_LOG`` when set, else ``default``."""
+    import zenoh
+
+    try:
+        zenoh.init_log_from_env_or(default)
+    except Exception:       # initialised already: keep that choice
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one command; its exit code (error replies and bad values: 2, printed to stderr)."""
     args = build_parser().parse_args(argv)
+    init_zenoh_log()
     try:
         return int(args.func(args) or 0)
     except FrischError as exc:

@@ -11,31 +11,26 @@ import urllib.request
 
 import numpy as np
 import pytest
+from prometheus_client.parser import text_string_to_metric_families
 
 from frisch import estimators, wire
 from frisch.service import Daemon, DaemonConfig, logs
 from tests.e2e_support import connect_client, endpoint, free_port
 
 KIND = "noisy-ar"
-LINE = re.compile(r'^(frisch_[a-z_]+)(\{[^}]*\})? (-?[0-9.e+-]+|NaN|\+Inf)$')
 
 
 def parse_prometheus(text: str) -> dict[str, float]:
-    """``{'name{labels}': value}``; asserts every line is valid exposition format."""
+    """``{'name{labels}': value}`` (labels sorted) through prometheus_client's own parser,
+    which refuses invalid exposition text; every sample has a HELP and a TYPE."""
     out: dict[str, float] = {}
-    typed = set()
-    for line in text.splitlines():
-        if line.startswith("# HELP "):
-            continue
-        if line.startswith("# TYPE "):
-            _, _, name, kind = line.split(" ")
-            assert kind in ("counter", "gauge")
-            typed.add(name)
-            continue
-        m = LINE.match(line)
-        assert m, f"bad exposition line {line!r}"
-        assert m.group(1) in typed, f"{m.group(1)} has no TYPE"
-        out[m.group(1) + (m.group(2) or "")] = float(m.group(3))
+    for fam in text_string_to_metric_families(text):
+        assert fam.type in ("counter", "gauge", "histogram", "summary", "unknown")
+        assert fam.type != "unknown", f"{fam.name} has no TYPE"
+        assert fam.documentation, f"{fam.name} has no HELP"
+        for s in fam.samples:
+            labels = ",".join(f'{k}="{v}"' for k, v in sorted(s.labels.items()))
+            out[s.name + (f"{{{labels}}}" if labels else "")] = s.value
     return out
 
 
