@@ -17,7 +17,7 @@ import numpy as np
 from frisch.clients import FrischError
 from frisch.clients.view import fmt_number, render_table, run_watch, summary
 
-from . import _simulate
+from . import _feedcsv, _simulate
 from ._common import client_from, parse_set
 
 
@@ -92,39 +92,41 @@ def cmd_get(args: argparse.Namespace) -> int:
     return 0
 
 
-def _read_csv(path: str) -> np.ndarray:
-    src = sys.stdin if path == "-" else open(path, encoding="utf-8")  # noqa: SIM115
-    try:
-        rows = []
-        first = True
-        for lineno, line in enumerate(src, 1):
-            line = line.strip()
-            if not line or line.startswith("#"):
-                continue
-            fields = [f.strip() for f in line.replace(";", ",").split(",")]
-            try:
-                rows.append([float(f) for f in fields])
-            except ValueError:
-                if first:              # the first line may be a header
-                    first = False
-                    continue
-                raise SystemExit(f"{path}:{lineno}: not a number in {line!r}") from None
-            first = False
-    finally:
-        if src is not sys.stdin:
-            src.close()
-    if not rows:
-        raise SystemExit(f"{path}: no rows")
-    widths = {len(r) for r in rows}
-    if len(widths) != 1:
-        raise SystemExit(f"{path}: rows have different numbers of columns: {sorted(widths)}")
-    return np.array(rows, dtype=np.float64)
+def _send(c, args: argparse.Namespace, chunk: np.ndarray) -> None:
+    """Publish one chunk of rows (paced by ``--rate``), without waiting for the daemon."""
+    if not args.rate:
+        c.feed(args.name, chunk, batch=args.batch, wait=False)
+        return
+    # paced: one batch per tick
+    step = max(1, min(args.batch, int(args.rate // 20) or 1))
+    for start in range(0, chunk.shape[0], step):
+        piece = chunk[start:start + step]
+        c.feed(args.name, piece, batch=step, wait=False)
+        time.sleep(piece.shape[0] / args.rate)
 
 
 def cmd_feed(args: argparse.Namespace) -> int:
     with client_from(args) as c:
+        t0 = time.perf_counter()
+        rows = width = 0
         if args.csv:
-            data = _read_csv(args.csv)
+            fh, size = _feedcsv.open_csv(args.csv)
+            update, close = _feedcsv.progress_bar(
+                _feedcsv.show_progress(args.no_progress), size, f"feed {args.name}")
+            src = _feedcsv.CsvSource(fh, name=args.csv, columns=args.columns,
+                                     chunk=max(args.batch, 1))
+            try:
+                for chunk in src:
+                    _send(c, args, chunk)
+                    rows += chunk.shape[0]
+                    width = chunk.shape[1]
+                    update(src.bytes_read, rows)
+            except _feedcsv.CsvError as exc:
+                raise SystemExit(str(exc)) from None
+            finally:
+                close()
+                if fh is not sys.stdin.buffer:
+                    fh.close()
         else:
             rng = np.random.default_rng(args.seed)
             kind = config = None
@@ -134,22 +136,14 @@ def cmd_feed(args: argparse.Namespace) -> int:
                     raise FrischError("unknown_session", f"no session {args.name!r}")
                 kind, config = info["kind"], info["config"]
             data = _simulate.rows_for(args.simulate, args.samples, rng, kind=kind, config=config)
-        t0 = time.perf_counter()
-        if args.rate:
-            # paced: one batch per tick, bounded by the data size
-            step = max(1, min(args.batch, int(args.rate // 20) or 1))
-            for start in range(0, data.shape[0], step):
-                c.feed(args.name, data[start:start + step], batch=step, wait=False)
-                time.sleep(step / args.rate)
-            if not args.no_wait:
-                c.wait_for(args.name, c.sent_rows(args.name), timeout=args.timeout * 10)
-        else:
-            c.feed(args.name, data, batch=args.batch, wait=not args.no_wait,
-                   timeout=args.timeout * 10)
+            _send(c, args, data)
+            rows, width = data.shape
+        if not args.no_wait:
+            c.wait_for(args.name, c.sent_rows(args.name), timeout=args.timeout * 10)
         dt = time.perf_counter() - t0
         stats = c.stats(args.name).get(args.name, {}).get("stream", {})
     acked = "" if args.no_wait else " (all accounted for by the daemon)"
-    print(f"fed {data.shape[0]} rows x {data.shape[1]} columns to {args.name} in {dt:.3f}s"
+    print(f"fed {rows} rows x {width} columns to {args.name} in {dt:.3f}s"
           f"{acked}; session: samples={stats.get('samples')} rejected={stats.get('rejected')} "
           f"errors={stats.get('errors')}")
     return 1 if stats.get("rejected") else 0

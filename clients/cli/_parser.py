@@ -80,7 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("feed", parents=[common], help="publish rows to a session")
     s.add_argument("name")
     src = s.add_mutually_exclusive_group(required=True)
-    src.add_argument("--csv", metavar="FILE", help="one row per line, comma-separated ('-': stdin)")
+    src.add_argument("--csv", metavar="FILE",
+                     help="one row per line, comma- or semicolon-separated, optional header, "
+                          "streamed in chunks ('-': stdin)")
     src.add_argument("--simulate", choices=_simulate.scenario_names(),
                      help="synthetic data from a paper's model ('session': the session's kind)")
     s.add_argument("--samples", type=int, default=10_000, help="rows to simulate (10000)")
@@ -89,6 +91,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rate", type=float, default=0.0, help="rows per second (0: no pacing)")
     s.add_argument("--no-wait", action="store_true",
                    help="return once published, without waiting for the daemon's count")
+    s.add_argument("--columns", metavar="C1,C2,...",
+                   help="--csv: the columns to feed, in order, by header name or 0-based index "
+                        "(default: every numeric column but a timestamp)")
+    s.add_argument("--no-progress", action="store_true",
+                   help="--csv: no progress bar (it only shows on a terminal anyway)")
     s.set_defaults(func=cmd_feed)
 
     s = sub.add_parser("watch", parents=[common], help="live view of estimate updates")

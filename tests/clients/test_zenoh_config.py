@@ -53,4 +53,4 @@ def test_every_command_is_registered() -> None:
     """Commands are registered explicitly: none can drop out silently."""
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     assert list(sub.choices) == ["create", "delete", "reset", "list", "config", "get", "feed",
-                                 "watch", "status", "kinds", "bench", "loadgen", "plot"]
+                                 "watch", "status", "kinds", "bench", "demo", "loadgen", "plot"]
