@@ -108,6 +108,16 @@ class LogfmtFormatter(logging.Formatter):
         return line
 
 
+class _Stderr:
+    """Whatever ``sys.stderr`` is when a line is written (tests swap it)."""
+
+    def write(self, text: str) -> int:
+        return sys.stderr.write(text)
+
+    def flush(self) -> None:
+        sys.stderr.flush()
+
+
 RATE_LIMIT = RateLimitFilter()
 _loggers: dict[str, logging.Logger] = {}
 
@@ -166,7 +176,7 @@ def install_handler(stream: TextIO | None = None, level: str | None = None) -> l
     global _handler
     with _lock:
         if _handler is None:
-            _handler = logging.StreamHandler(stream or sys.stderr)
+            _handler = logging.StreamHandler(stream or _Stderr())
             _handler.setFormatter(LogfmtFormatter())
             _root.addHandler(_handler)
         elif stream is not None:

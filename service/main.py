@@ -242,7 +242,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError, OSError) as exc:
         print(f"frischd: {exc}", file=sys.stderr)
         return 2
-    logs.install_handler(sys.stderr, cfg.log_level)
+    logs.install_handler(level=cfg.log_level)
     with stop_signals(restore=False) as wakeup:
         daemon = Daemon(cfg)
         try:

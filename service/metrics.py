@@ -286,16 +286,6 @@ class DaemonCollector(Collector):
                          snap["last_bytes"] or 0)
             yield _gauge("frisch_snapshot_seconds", "Duration of the last snapshot write.",
                          snap["last_seconds"] or 0.0)
-        if m.estimates is not None:
-            e = m.estimates
-            yield _gauge("frisch_estimate_series", "frisch_estimate series exported by the "
-                         "last scrape.", e.series)
-            yield _gauge("frisch_estimate_series_dropped", "frisch_estimate series left out "
-                         "of the last scrape (over metrics_estimates_limit).", e.dropped)
-            yield CounterMetricFamily("frisch_estimate_series_dropped",
-                                      "frisch_estimate series left out, summed over scrapes.",
-                                      value=e.dropped_total)
-
 
 def _gauge(name: str, help_: str, value: float) -> GaugeMetricFamily:
     return GaugeMetricFamily(name, help_, value=value)
@@ -361,6 +351,13 @@ class EstimateCollector(Collector):
             logs.log("metrics_estimates_limit", "warn", limit_key=("estimates",),
                      code="limit_exceeded", limit=self.limit, exported=series, dropped=dropped)
         yield fam
+        yield _gauge("frisch_estimate_series", "frisch_estimate series exported by this "
+                     "scrape.", series)
+        yield _gauge("frisch_estimate_series_dropped", "frisch_estimate series left out of "
+                     "this scrape (over metrics_estimates_limit).", dropped)
+        yield CounterMetricFamily("frisch_estimate_series_dropped",
+                                  "frisch_estimate series left out, summed over scrapes.",
+                                  value=self.dropped_total)
 
 
 def flatten_estimate(est: dict[str, Any]) -> Iterator[tuple[str, str, float]]:
