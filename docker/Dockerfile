@@ -2,7 +2,8 @@
 #
 # Build from the repository root:
 #     docker build -f docker/Dockerfile -t frisch:latest .
-# Run one daemon against a zenoh router:
+# Run one daemon against a zenoh router (the router keeps zenohd's 7447; frischd's own
+# default listen port is 7450, so both can share a host):
 #     docker run --rm frisch:latest --mode client --no-listen --connect tcp/router:7447
 #
 # The same flags are run by tests/e2e/test_shard.py (taken from docker/compose.yaml).
@@ -27,9 +28,9 @@ RUN pip install . \
 # snapshots live here; mount a volume so they survive the container
 VOLUME /data
 USER frisch
-# 7447: zenoh (only when listening, e.g. --mode peer --listen tcp/0.0.0.0:7447)
-# 9464: Prometheus text metrics (--metrics 0.0.0.0:9464)
-EXPOSE 7447 9464
+# 7450: zenoh (only when listening, e.g. --mode peer --listen tcp/0.0.0.0:7450)
+# 9464: Prometheus metrics (--metrics 0.0.0.0:9464, or [::]:9464 for IPv6)
+EXPOSE 7450 9464
 
 # healthy = the metrics endpoint answers (the daemon's threads are up)
 HEALTHCHECK --interval=10s --timeout=3s --start-period=20s --retries=3 \

@@ -8,6 +8,8 @@
 # a create for any other name is refused (not_owned). For an active-active
 # replica of shard-a, copy its service with another --id and the same --owns.
 # Commands are JSON-style lists so tests/e2e/test_shard.py can run exactly these.
+# The router listens on zenohd's default 7447; the shards are its clients and do not
+# listen (a frischd that listens defaults to 7450, so it never clashes with a router).
 name: frisch
 
 services:
