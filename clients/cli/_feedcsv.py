@@ -173,7 +173,7 @@ def open_csv(path: str) -> tuple[BinaryIO, int | None]:
     return fh, size
 
 
-def progress_bar(enabled: bool, total: int | None, desc: str
+def progress_bar(enabled: bool, total: int | None, desc: str, *, mininterval: float = 0.2
                  ) -> tuple[Callable[[int, int], None], Callable[[], None]]:
     """``(update(bytes_read, rows), close)``: a tqdm bar on stderr, or nothing."""
     if not enabled:
@@ -181,13 +181,13 @@ def progress_bar(enabled: bool, total: int | None, desc: str
     from tqdm import tqdm
 
     bar = tqdm(total=total, unit="B", unit_scale=True, unit_divisor=1024, desc=desc,
-               file=sys.stderr, leave=False, dynamic_ncols=True)
+               file=sys.stderr, leave=False, dynamic_ncols=True, mininterval=mininterval)
     last = [0]
 
     def update(bytes_read: int, rows: int) -> None:
+        bar.set_postfix_str(f"{rows} rows", refresh=False)
         bar.update(bytes_read - last[0])
         last[0] = bytes_read
-        bar.set_postfix_str(f"{rows} rows", refresh=False)
 
     return update, bar.close
 
