@@ -9,6 +9,7 @@ only its owner; a create for a name nobody owns is a clear ``not_owned`` error.
 from __future__ import annotations
 
 import json
+import re
 import time
 import urllib.request
 
@@ -120,7 +121,7 @@ def test_two_shards_share_the_key_space(tmp_path) -> None:
                 url = f"http://127.0.0.1:{mports[name]}/metrics"
                 with urllib.request.urlopen(url, timeout=5) as resp:
                     text = resp.read().decode()
-                assert f"frisch_sessions {want}\n" in text
+                assert re.search(rf"^frisch_sessions {want}(\.0)?$", text, re.M), text
                 assert f'frisch_info{{daemon="{name}",mode="client",prefix="frisch"}} 1' in text
 
             # SIGTERM: each shard writes its own snapshot, holding only its sessions

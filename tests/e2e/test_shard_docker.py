@@ -11,7 +11,9 @@ project installs. tests/e2e/test_shard.py runs the shard commands themselves.
 from __future__ import annotations
 
 import json
+import os
 import re
+import tempfile
 from typing import Any
 
 import zenoh
@@ -75,7 +77,12 @@ def compose() -> dict[str, Any]:
 
 def daemon_config(command: list[str]):
     cfg = config_from_args(frischd_parser().parse_args(command))
+    snap = cfg.snapshot
+    if snap.startswith("/data/"):
+        # /data is the image's volume: it exists in the container, not on this machine
+        cfg.snapshot = os.path.join(tempfile.gettempdir(), os.path.basename(snap))
     cfg.validate()
+    cfg.snapshot = snap
     return cfg
 
 
