@@ -26,6 +26,7 @@ from __future__ import annotations
 import logging
 import sys
 import threading
+import time
 from typing import Any, TextIO
 
 ROOT = "frisch"
@@ -70,20 +71,25 @@ class RateLimitFilter(logging.Filter):
 
     def filter(self, record: logging.LogRecord) -> bool:
         key = getattr(record, "limit_key", None)
-        if key is None:
+        if key is None or getattr(record, "limit_checked", False):
             return True
-        now = record.created
+        allowed, suppressed = self.allow(key, record.created)
+        if allowed and suppressed:
+            record.suppressed = suppressed
+        return allowed
+
+    def allow(self, key: tuple, now: float) -> tuple[bool, int]:
+        """Whether a record of ``key`` at ``now`` passes, and how many were suppressed."""
         with self._lock:
             entry = self._last.get(key)
             if entry is not None and now - entry[0] < self.interval:
                 entry[1] += 1
-                return False
-            if entry is not None and entry[1]:
-                record.suppressed = int(entry[1])
+                return False, 0
+            suppressed = int(entry[1]) if entry is not None else 0
             if len(self._last) >= MAX_KEYS:
                 self._last.clear()
             self._last[key] = [now, 0]
-        return True
+        return True, suppressed
 
 
 class LogfmtFormatter(logging.Formatter):
@@ -146,8 +152,15 @@ def log(event: str, level: str = "info", *, limit_key: tuple | None = None,
     levelno = LEVELS.get(level, logging.INFO)
     if not lg.isEnabledFor(levelno):
         return
-    extra = {"event": event, "fields": fields,
-             "limit_key": None if limit_key is None else (event, *limit_key)}
+    extra: dict[str, Any] = {"event": event, "fields": fields, "limit_key": None}
+    if limit_key is not None:
+        # the filter's decision before a record is made: a flood of repeats (bad
+        # samples from a hostile publisher) costs a dict lookup each, not a LogRecord
+        key = (event, *limit_key)
+        allowed, suppressed = RATE_LIMIT.allow(key, time.time())
+        if not allowed:
+            return
+        extra.update(limit_key=key, limit_checked=True, suppressed=suppressed)
     lg.log(levelno, "%s", _Lazy(event, fields), extra=extra, stacklevel=2)
 
 

@@ -106,3 +106,19 @@ def test_restore_applies_the_name_checks_of_create(tmp_path) -> None:
     assert sorted(str(r.get("name")) if isinstance(r, dict) else r for r in again["carried"]) \
         == sorted([*bad_names, "5", "not a record"])
     assert d2.snapshots.status()["snapshot"]["carried"] == len(bad_names) + 2
+
+
+def test_restore_applies_the_limits_of_create(tmp_path) -> None:
+    """A record whose config a create would refuse under this daemon's limits is carried."""
+    path = tmp_path / "s.snapshot"
+    d = daemon(path, "lock-limits")
+    d.registry.add("wide/x", "frisch", {"n": 3}).ingest(np.ones((4, 3)) + np.eye(4, 3), "p", 0)
+    d.registry.add("ok/y", KIND, CFG).ingest(rows(40, 3), "p", 0)
+    d.snapshots.write()
+    small = Daemon(DaemonConfig(id="lock-limits-2", listen=[], snapshot=str(path),
+                                snapshot_interval=0))
+    small.cfg.limits.max_width = 2
+    small.registry.limits.max_width = 2
+    restored = small.snapshots.restore()
+    assert small.registry.names() == ["ok/y"]
+    assert restored["carried_reasons"] == {"wide/x": "limit_exceeded"}
