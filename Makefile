@@ -15,6 +15,8 @@ $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[test]'
 	@touch $(STAMP)
 
+# frischd on its default endpoint tcp/127.0.0.1:7450 (not zenohd's 7447); clients connect
+# there by default. zenoh's own logs: RUST_LOG=info make run
 run: $(STAMP)
 	$(BIN)/frischd --demo
 
