@@ -302,10 +302,10 @@ class EstimateCollector(Collector):
     series are exported per scrape; past it, sessions are left out whole
     (in name order), counted in ``dropped`` and logged.
 
-    Values come from the session's cached estimate reply when it is at most
-    :data:`ESTIMATE_MAX_AGE` seconds old or current (the publisher refreshes
-    it every ``publish_interval``); otherwise the reply is built once and
-    cached for queries too.
+    Values come from the session's cached estimate reply when it is current
+    or at most :data:`ESTIMATE_MAX_AGE` seconds old (``publish_interval`` +
+    20 solve times for a slow kind, which the publisher refreshes less
+    often); otherwise the reply is built once and cached for queries too.
     """
 
     def __init__(self, registry: Registry, config: DaemonConfig) -> None:
@@ -314,6 +314,7 @@ class EstimateCollector(Collector):
         self.key = wire.channel_key(config.prefix, config.metrics_estimates, "estimate")
         self.limit = config.metrics_estimates_limit
         self.max_age = ESTIMATE_MAX_AGE
+        self.publish_interval = config.publish_interval
         self.series = 0
         self.dropped = 0
         self.dropped_total = 0
@@ -332,8 +333,11 @@ class EstimateCollector(Collector):
             sessions = sorted(self.registry.matching(self.key, "estimate"), key=lambda s: s.name)
             for sess in sessions:
                 try:
+                    # a slow kind is published less often (every ~10 solves' time):
+                    # its cached reply is accepted for as long, so no scrape solves it
+                    max_age = max(self.max_age, self.publish_interval + 20 * sess.estimate_cost)
                     body = wire.decode(estimate_payload(sess, self.daemon_id,
-                                                        self.max_age).to_bytes())
+                                                        max_age).to_bytes())
                     rows = list(flatten_estimate(body.get("estimate") or {}))
                 except Exception as exc:     # a session that cannot answer: left out
                     logs.log("metrics_failed", "error", limit_key=(sess.name,),
