@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ast
 import re
+import shutil
 import subprocess
 import sys
 import tomllib
@@ -57,8 +58,16 @@ def test_pyproject_lists_every_package_folder() -> None:
 
 
 def test_the_distribution_installs_one_top_level_package(tmp_path: Path) -> None:
+    # built from a copy of the tracked files: an in-tree build/ could hold stale modules
+    src = tmp_path / "src"
+    files = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT,
+                           capture_output=True, text=True, check=True).stdout.split()
+    for name in files:
+        if (ROOT / name).is_file():
+            (src / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, src / name)
     out = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps",
-                          "--no-build-isolation", "-q", "-w", str(tmp_path), str(ROOT)],
+                          "--no-build-isolation", "-q", "-w", str(tmp_path), str(src)],
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     (wheel,) = tmp_path.glob("frisch_eiv-*.whl")
@@ -139,8 +148,10 @@ def test_dependencies_point_one_way(name: str) -> None:
     for mod, imported in _imports(name, MODULES[name]):
         if not mod.startswith("frisch"):
             continue
-        target = mod if mod != "frisch" else f"frisch.{imported}"
+        target = mod if mod != "frisch" or not imported else f"frisch.{imported}"
         top = ".".join(target.split(".")[:2]) if target.count(".") else target
+        if top.split(".")[-1].startswith("__"):      # frisch.__version__: the root package
+            top = "frisch"
         assert top in LAYERS[layer], f"{name} imports {target}: {layer} may not use {top}"
 
 
