@@ -19,6 +19,10 @@ SLOW_ESTIMATE = 0.005   # seconds: slower estimates are solved outside the sessi
 SOLVE_BUDGET = 1.0      # seconds: a solve beyond it is flagged ``solve_budget`` ...
 BUDGET_SPACING = 10.0   # ... and not repeated before BUDGET_SPACING times its cost has passed
 MAX_PUB_BYTES = 256     # a publisher id longer than this (UTF-8) is refused (``bad_pub``)
+# ``missing`` adds gaps of up to 2**53 rows (the wire's seq bound) over any number of
+# publishers: it saturates here, so no reply or snapshot holds an integer msgpack cannot
+# encode (one hostile seq once made every snapshot of the daemon fail)
+MAX_MISSING = 2**53
 HISTORY_BYTES = 4 * 1024 * 1024   # encoded bytes of published estimates a session keeps
 PUB_ENTRY_BYTES = 64    # what one publisher table entry costs beyond its id
 
@@ -179,7 +183,7 @@ class Session:
             if len(pubs) >= self.max_publishers:
                 pubs.popitem(last=False)
             if seq > 0:                 # rows before a publisher's first message were never seen
-                st["missing"] += seq
+                st["missing"] = min(st["missing"] + seq, MAX_MISSING)
             expected = seq
         if seq + n <= expected and n > 0:
             st["duplicates"] += n
@@ -189,7 +193,7 @@ class Session:
             skip = expected - seq
             st["duplicates"] += skip
         elif seq > expected:
-            st["missing"] += seq - expected
+            st["missing"] = min(st["missing"] + seq - expected, MAX_MISSING)
         pubs[pub] = seq + n
         pubs.move_to_end(pub)
         return skip
