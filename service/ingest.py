@@ -38,6 +38,7 @@ from frisch import estimators, wire
 from . import logs
 from .config import Limits
 from .registry import Registry
+from .sources import SourcePayload
 
 if TYPE_CHECKING:
     from .session import Session
@@ -47,6 +48,17 @@ SMALL_PASS = 1000           # fewer queued than this: wait (up to MAX_WAIT) for 
 MAX_WAIT = 0.005            # seconds a pass may be delayed to gather a bigger batch
 YIELD_EVERY = 0.0001        # seconds of work in a pass between GIL yields (query latency)
 MAX_GROUP_ROWS = 200_000    # rows joined into one update
+_MAP_FIRST = wire.MSGPACK_MAP_FIRST_BYTES
+
+
+class TextPayload(bytes):
+    """A samples payload that does not open a msgpack map, with its zenoh encoding.
+
+    Only such payloads have their ``sample.encoding`` read (JSON and CSV
+    samples); the msgpack fast path queues plain ``bytes``.
+    """
+
+    encoding: str | None = None
 
 
 class IngestWorker:
@@ -85,6 +97,7 @@ class IngestWorker:
             wire.channel_key(self.registry.prefix, "**", "samples"),
             zenoh.handlers.FifoChannel(self.limits.max_channel_messages))
         self._source = self._subscriber.handler
+        self.registry.sources.start(z)
         self._thread.start()
 
     def stop(self, timeout: float = 5.0) -> None:
@@ -95,6 +108,7 @@ class IngestWorker:
             except Exception:
                 pass
             self._subscriber = None
+        self.registry.sources.stop()
         self._stop.set()
         self._wake.set()
         if self._thread.is_alive():
@@ -143,7 +157,13 @@ class IngestWorker:
                     break
                 if sample is None:
                     break
-                item = (str(sample.key_expr), sample.payload.to_bytes())
+                data = sample.payload.to_bytes()
+                if data and data[0] in _MAP_FIRST:
+                    item = (str(sample.key_expr), data)
+                else:                             # not msgpack: JSON or CSV text?
+                    data = TextPayload(data)
+                    data.encoding = str(sample.encoding)
+                    item = (str(sample.key_expr), data)
             size = len(item[1])
             if room <= 0 or (taken + size > budget and (q or taken)):
                 self._carry = item
@@ -154,6 +174,36 @@ class IngestWorker:
             taken += size
             room -= 1
             item = None
+        self.bytes_in += taken
+        if self.registry.sources.channels and not full:
+            full = self._pull_sources(room, budget - taken)
+        return full
+
+    def _pull_sources(self, room: int, budget: int) -> bool:
+        """Messages of the source subscribers (:mod:`.sources`), within the same bounds."""
+        q = self.queue
+        taken = 0
+        full = False
+        for src in self.registry.sources.channels:
+            handler = src.handler
+            while True:
+                if room <= 0 or taken >= budget:
+                    self.waits += 1
+                    full = True
+                    break
+                try:
+                    sample = handler.try_recv()
+                except Exception:                 # undeclared and drained
+                    break
+                if sample is None:
+                    break
+                data = SourcePayload(sample.payload.to_bytes())
+                data.source = src
+                q.append((src.keyexpr, data))
+                taken += len(data)
+                room -= 1
+            if full:
+                break
         self.bytes_in += taken
         return full
 
@@ -203,7 +253,10 @@ class IngestWorker:
                     last_yield = now
             sess = lookup(key)
             if sess is None:
-                self._unknown(key)
+                if type(payload) is SourcePayload:
+                    self._from_source(payload, groups)
+                else:
+                    self._unknown(key)
                 continue
             try:
                 if len(payload) > lim.max_payload_bytes:
@@ -211,11 +264,9 @@ class IngestWorker:
                                                       f"max_payload_bytes={lim.max_payload_bytes}")
                 m = parse(payload, lim.max_rows_per_message, lim.max_width)
             except wire.WireError as exc:
-                sess.count_error(exc.code)
-                count_error(exc.code)
-                logs.log("bad_samples", "warn", limit_key=(sess.name, exc.code),
-                         session=sess.name, code=exc.code, message=exc.message)
-                continue
+                m = self._text(sess, payload, exc)
+                if m is None:
+                    continue
             group = groups.get(sess)
             if group is None:
                 groups[sess] = [m]
@@ -233,6 +284,52 @@ class IngestWorker:
                 logs.log("bad_samples", "warn", limit_key=(sess.name, code), session=sess.name,
                          code=code, rows=rows, messages=count)
 
+    def _bad(self, sess: Session, exc: wire.WireError) -> None:
+        """A bad message for ``sess``: counted (session and daemon) and logged."""
+        sess.count_error(exc.code)
+        self.registry.count_error(exc.code)
+        logs.log("bad_samples", "warn", limit_key=(sess.name, exc.code),
+                 session=sess.name, code=exc.code, message=exc.message)
+
+    def _text(self, sess: Session, payload: bytes, exc: wire.WireError) -> wire.Samples | None:
+        """A payload msgpack refused: JSON or CSV samples, or the msgpack error counted."""
+        fmt = wire.text_format(payload, getattr(payload, "encoding", None))
+        if fmt is not None:
+            lim = self.limits
+            try:
+                rows, pub, seq = wire.decode_text_samples(
+                    payload, fmt, max_rows=lim.max_rows_per_message, max_cols=lim.max_width)
+                return wire.Samples(rows, None, rows.shape[0], rows.shape[1], pub, seq)
+            except wire.WireError as exc1:
+                exc = exc1
+        self._bad(sess, exc)
+        return None
+
+    def _from_source(self, payload: SourcePayload, groups: dict[Session, list[wire.Samples]]
+                     ) -> None:
+        """One message of a source subscriber: rows for each session it feeds."""
+        lim = self.limits
+        reg = self.registry
+        if len(payload) > lim.max_payload_bytes:
+            err: wire.WireError | None = wire.WireError(
+                "too_large", f"payload of {len(payload)} bytes exceeds "
+                             f"max_payload_bytes={lim.max_payload_bytes}")
+        else:
+            err = None
+        for name in payload.source.names:
+            sess = reg.get(name)
+            if sess is None or not sess.source:
+                continue
+            try:
+                if err is not None:
+                    raise err
+                m = source_samples(payload, sess.source["source_format"],
+                                   sess.estimator.width, lim)
+            except wire.WireError as exc:
+                self._bad(sess, exc)
+                continue
+            groups.setdefault(sess, []).append(m)
+
     def _unknown(self, key: str) -> None:
         """Samples for a name with no session: an error if we own the name, else not ours."""
         reg = self.registry
@@ -245,6 +342,23 @@ class IngestWorker:
         reg.count_error("unknown_session")
         logs.log("bad_samples", "warn", limit_key=(name, "unknown_session"),
                  session=name, code="unknown_session", message="no such session")
+
+
+def source_samples(payload: bytes, fmt: str, width: int, lim: Limits) -> wire.Samples:
+    """A source message in ``fmt`` (``json``, ``csv``, ``f64``, ``msgpack``) -> Samples.
+
+    ``json`` takes a bare number too (a one-column session); ``f64`` is raw
+    little-endian float64, ``width`` values a row. Raises WireError.
+    """
+    rows_limit, cols_limit = lim.max_rows_per_message, lim.max_width
+    if fmt == "msgpack":
+        return wire.parse_samples(payload, rows_limit, cols_limit)
+    if fmt == "f64":
+        rows = wire.decode_f64_samples(payload, width, max_rows=rows_limit)
+        return wire.Samples(None, bytes(payload), rows.shape[0], width, None, None)
+    rows, pub, seq = wire.decode_text_samples(payload, fmt, max_rows=rows_limit,
+                                              max_cols=cols_limit, allow_scalar=True)
+    return wire.Samples(rows, None, rows.shape[0], rows.shape[1], pub, seq)
 
 
 def apply_group(sess: Session, msgs: list[wire.Samples]) -> tuple[int, list[tuple[str, int, int]]]:

@@ -39,6 +39,7 @@ from .config import Limits
 from .errors import DaemonError
 from .limits import check_config
 from .session import Session
+from .sources import Sources, check_source, split_source
 
 MATCH_CACHE_SIZE = 256     # distinct (key expression, channel) wildcard answers kept
 
@@ -69,6 +70,8 @@ class Registry:
         self._generation = 0       # bumps on every add/remove: invalidates _match_cache
         self._match_cache: dict[tuple[str, str], tuple[int, list[Session]]] = {}
         self._match_cache_size = match_cache_size
+        # subscribers of the sessions fed from existing keys (``source``): service/sources.py
+        self.sources = Sources(min(limits.max_channel_messages, 1024))
 
     # ------------------------------------------------------------------ reads
     @property
@@ -118,12 +121,17 @@ class Registry:
 
     # ---------------------------------------------------------------- changes
     def add(self, name: str, kind: str, config: dict[str, Any]) -> Session:
-        """Create a session (name, limits and config validated); raises DaemonError."""
+        """Create a session (name, limits and config validated); raises DaemonError.
+
+        ``source`` and ``source_format`` in ``config`` belong to the session
+        (:mod:`.sources`): they are taken out before the estimator sees the config.
+        """
         try:
             wire.check_name(name)
         except ValueError as exc:
             raise DaemonError("bad_name", str(exc)) from None
         check_config(config, self.limits)
+        config, source = split_source(config, self.prefix)
         try:
             est = estimators.create(kind, **config)
         except estimators.EstimatorError as exc:
@@ -133,11 +141,18 @@ class Registry:
         if est.width > self.limits.max_width:
             raise DaemonError("limit_exceeded",
                               f"row width {est.width} exceeds max_width {self.limits.max_width}")
-        return self.insert(name, est)
+        return self.insert(name, est, source=source)
 
     def insert(self, name: str, est: estimators.Estimator, *,
-               state_bytes: int | None = None) -> Session:
-        """Hold an existing estimator as session ``name`` (creation, snapshot restore)."""
+               state_bytes: int | None = None, source: dict[str, str] | None = None) -> Session:
+        """Hold an existing estimator as session ``name`` (creation, snapshot restore).
+
+        ``source`` (``{source, source_format}``, checked again here) makes the
+        session take the messages published on that key expression.
+        """
+        if source:
+            source = check_source(source.get("source"), source.get("source_format"),
+                                  self.prefix)
         lim = self.limits
         for module in type(est).preload:     # here, not in the ingest worker's first update
             importlib.import_module(module)
@@ -160,12 +175,15 @@ class Registry:
             sess = Session(name, est, history=self.history,
                            max_publishers=lim.max_publishers_per_session)
             sess.state_bytes = size
+            sess.source = source or None
             self._state_bytes += size
             self._sessions[name] = sess
             self._generation += 1
             self._match_cache.clear()
             self._by_samples_key[wire.channel_key(self.prefix, name, "samples")] = sess
             self.counters["creates"] += 1
+            if sess.source:
+                self.sources.attach(name, sess.source["source"])
         return sess
 
     def remove(self, name: str) -> Session:
@@ -179,6 +197,8 @@ class Registry:
             self._by_samples_key.pop(wire.channel_key(self.prefix, name, "samples"), None)
             self._state_bytes -= sess.state_bytes
             self.counters["deletes"] += 1
+            if sess.source:
+                self.sources.detach(name, sess.source["source"])
         return sess
 
     # --------------------------------------------------------------- counters

@@ -17,6 +17,23 @@ from frisch import wire
 
 from .session import Session
 
+#: the zenoh encodings of everything the daemon sends (built once)
+MSGPACK = zenoh.Encoding(wire.MSGPACK_ENCODING)
+JSON = zenoh.Encoding(wire.JSON_ENCODING)
+ENCODINGS = {"msgpack": MSGPACK, "json": JSON}
+
+
+def encode_body(body: Any, fmt: str = "msgpack") -> tuple[bytes, zenoh.Encoding]:
+    """A reply body in ``fmt`` (``msgpack`` or ``json``) with its zenoh encoding."""
+    if fmt == "json":
+        return wire.encode_json(body), JSON
+    return wire.encode(body), MSGPACK
+
+
+def as_json(payload: zenoh.ZBytes) -> bytes:
+    """A cached msgpack reply as the same body in JSON (``?format=json``)."""
+    return wire.encode_json(wire.decode(payload.to_bytes()))
+
 
 def estimate_body(sess: Session, daemon_id: str, history: int = 0) -> dict[str, Any]:
     """``{v, name, kind, daemon, time, estimate[, history]}``; the last ``history`` kept."""
@@ -55,10 +72,18 @@ def estimate_payload(sess: Session, daemon_id: str, max_age: float = 0.0) -> zen
     return payload
 
 
+def session_config(sess: Session) -> dict[str, Any]:
+    """The normalised estimator config plus the session's own keys (``source``...)."""
+    config = sess.estimator.config.to_dict()
+    if sess.source:
+        config.update(sess.source)
+    return config
+
+
 def describe(sess: Session, daemon_id: str, **extra: Any) -> dict[str, Any]:
     """The ``@create`` / ``@config`` reply: kind and normalised config."""
     return {"v": wire.VERSION, "name": sess.name, "kind": sess.kind,
-            "config": sess.estimator.config.to_dict(), "daemon": daemon_id,
+            "config": session_config(sess), "daemon": daemon_id,
             "created_at": sess.created, **extra}
 
 

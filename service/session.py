@@ -23,7 +23,7 @@ class Session:
         "name", "kind", "estimator", "lock", "created", "version", "published_version",
         "last_publish", "_cache", "_cache_version", "history", "stream", "publishers",
         "errors", "last_update", "max_publishers", "state_bytes", "estimate_cost",
-        "keyexprs", "reply_cache",
+        "keyexprs", "reply_cache", "source",
     )
 
     def __init__(self, name: str, estimator: estimators.Estimator, *, history: int = 100,
@@ -53,6 +53,7 @@ class Session:
         self.keyexprs: dict[str, Any] = {}   # channel -> zenoh.KeyExpr (Registry.keyexpr)
         self.reply_cache: tuple | None = None  # (stream tag, encoded reply, monotonic built)
         self.state_bytes = 0           # estimator state size at creation (limits)
+        self.source: dict[str, str] | None = None  # {source, source_format}: service/sources.py
 
     # ------------------------------------------------------------------ ingest
     def position(self, pub: str | None, seq: int | None, n: int) -> int | None:

@@ -62,6 +62,7 @@ def session_record(sess: Session) -> dict[str, Any]:
             "errors": dict(sess.errors), "version": int(sess.version),
             "created": sess.created, "last_update": sess.last_update,
             "samples": int(sess.estimator.samples),
+            "source": sess.source,       # sessions fed from an existing key (sources.py)
         }
 
 
@@ -203,7 +204,7 @@ class Snapshotter:
                 try:
                     state = record_state(rec)
                     est = estimators.from_state(state)
-                    sess = reg.insert(name, est)
+                    sess = reg.insert(name, est, source=rec.get("source"))
                     apply_record(sess, rec)
                     restored += 1
                 except Exception as exc:

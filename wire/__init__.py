@@ -11,7 +11,15 @@ from ._formats import (
     reply_format,
     selector_arguments,
 )
-from ._text import decode_csv_samples, decode_f64_samples, decode_json_samples, sniff
+from ._text import (
+    MSGPACK_MAP_FIRST_BYTES,
+    decode_csv_samples,
+    decode_f64_samples,
+    decode_json_samples,
+    decode_text_samples,
+    sniff,
+    text_format,
+)
 from .codec import VERSION, WireError, decode, decode_error, encode, encode_error
 from .keys import (
     CHANNELS,
@@ -27,6 +35,7 @@ __all__ = [
     "CHANNELS",
     "JSON_ENCODING",
     "MSGPACK_ENCODING",
+    "MSGPACK_MAP_FIRST_BYTES",
     "DEFAULT_PREFIX",
     "Samples",
     "VERSION",
@@ -40,6 +49,7 @@ __all__ = [
     "decode_f64_samples",
     "decode_json_samples",
     "decode_samples",
+    "decode_text_samples",
     "encode",
     "encode_error",
     "encode_json",
@@ -49,4 +59,5 @@ __all__ = [
     "selector_arguments",
     "sniff",
     "split_channel_key",
+    "text_format",
 ]

@@ -58,6 +58,57 @@ _NON_FINITE = {"nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity", "+infin
 MSGPACK_MAP_FIRST_BYTES = frozenset([*range(0x80, 0x90), 0xDE, 0xDF])
 
 
+#: first visible bytes of untagged text samples: a JSON row or object, a number, NaN/Inf
+_TEXT_START = frozenset(b"[{+-.0123456789NnIi")
+_JSON_ENCODINGS = ("application/json", "text/json", "text/json5")
+
+
+def _base_encoding(encoding: str | None) -> str:
+    return (encoding or "").split(";", 1)[0].strip().lower()
+
+
+def text_format(payload: bytes, encoding: str | None = None) -> str | None:
+    """``"json"``/``"csv"`` for a samples payload to read as text, or None (msgpack).
+
+    Called only for payloads that msgpack refused (the ingest fast path never
+    looks at the encoding). A payload opening a msgpack map, or tagged
+    ``application/msgpack``, stays msgpack. A JSON encoding means JSON,
+    ``text/csv`` CSV, ``text/plain`` either (by content). An untagged payload
+    is text only when it starts like text samples (a byte-order mark, or
+    after blanks one of ``[{+-.``, a digit, ``N``/``I`` of NaN/Inf): other
+    bytes keep msgpack's ``bad_payload``.
+
+    >>> text_format(b"1.5,2"), text_format(b"[1]"), text_format(b"\\x93\\x01"), text_format(b"")
+    ('csv', 'json', None, None)
+    >>> text_format(b"x,y", "text/csv"), text_format(b"7", "application/json")
+    ('csv', 'json')
+    """
+    if payload and payload[0] in MSGPACK_MAP_FIRST_BYTES:
+        return None
+    enc = _base_encoding(encoding)
+    if enc in _JSON_ENCODINGS:
+        return "json"
+    if enc == "text/csv":
+        return "csv"
+    if enc == "application/msgpack":
+        return None
+    head = payload.lstrip(b" \t\r\n")[:1]
+    if enc != "text/plain" and not payload.startswith(_BOM) and (
+            not head or head[0] not in _TEXT_START):
+        return None
+    return "json" if head in (b"[", b"{") else "csv"
+
+
+def decode_text_samples(payload: bytes, fmt: str, *, max_rows: int = MAX_ROWS_DEFAULT,
+                        max_cols: int = MAX_COLS_DEFAULT, allow_scalar: bool = False,
+                        ) -> tuple[np.ndarray, str | None, int | None]:
+    """``fmt`` (``"json"`` or ``"csv"``) samples -> ``(rows, pub, seq)``."""
+    if fmt == "json":
+        return decode_json_samples(payload, max_rows=max_rows, max_cols=max_cols,
+                                   allow_scalar=allow_scalar)
+    return decode_csv_samples(payload, max_rows=max_rows, max_cols=max_cols)
+
+
 def _text(payload: bytes) -> str:
     if payload.startswith(_BOM):
         raise WireError("bad_payload", "payload starts with a UTF-8 byte-order mark; "
@@ -83,8 +134,8 @@ def sniff(payload: bytes, encoding: str | None = None) -> str:
     """
     if payload and payload[0] in MSGPACK_MAP_FIRST_BYTES:
         return "msgpack"
-    enc = (encoding or "").split(";", 1)[0].strip().lower()
-    if enc in ("application/json", "text/json", "text/json5"):
+    enc = _base_encoding(encoding)
+    if enc in _JSON_ENCODINGS:
         return "json"
     if enc == "text/csv":
         return "csv"
