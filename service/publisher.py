@@ -6,6 +6,14 @@ less often, so that its solve takes at most ~10% of the time between its
 publications. A publication pass as a whole takes at most ``PUBLISH_SHARE`` of
 wall time. Each publication also goes into the session's history ring, and its
 encoded bytes become the cached reply to ``@estimate`` queries.
+
+The same publications in JSON go to ``<prefix>/<name>/@estimate/json``, and
+cost nothing while nobody subscribes there: one publisher on
+``<prefix>/**/@estimate/json`` tells through its matching status (one call
+per pass) whether any JSON subscriber exists at all. Only then does a pass
+declare a JSON publisher per published session, lazily, and encode JSON for
+those whose own matching status is true; when the last JSON subscriber
+leaves, they are undeclared.
 """
 
 from __future__ import annotations
@@ -20,7 +28,7 @@ from frisch import wire
 from . import logs
 from .config import DaemonConfig
 from .registry import Registry
-from .replies import estimate_body, without_stream
+from .replies import JSON, MSGPACK, estimate_body, without_stream
 
 PUBLISH_SHARE = 0.2   # at most this fraction of wall time goes to estimate publications
 YIELD_EVERY = 0.0003  # seconds of publishing between GIL yields (query latency)
@@ -45,10 +53,15 @@ class Publisher:
         self.cycle = 0.0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._json_gate: zenoh.Publisher | None = None       # <prefix>/**/@estimate/json
+        self._json: dict[str, zenoh.Publisher] = {}         # session name -> its publisher
+        self.json_publications = 0
 
     def start(self, z: zenoh.Session) -> None:
         if not self.enabled:
             return
+        self._json_gate = z.declare_publisher(
+            wire.channel_key(self.registry.prefix, "**", "estimate/json"))
         self._thread = threading.Thread(target=self._loop, args=(z,), name="frischd-publish",
                                         daemon=True)
         self._thread.start()
@@ -58,6 +71,29 @@ class Publisher:
         if self._thread is not None:
             self._thread.join(timeout=timeout)
             self._thread = None
+        self._close_json()
+        if self._json_gate is not None:
+            gate, self._json_gate = self._json_gate, None
+            try:
+                gate.undeclare()
+            except Exception:
+                pass
+
+    def _close_json(self) -> None:
+        pubs, self._json = self._json, {}
+        for pub in pubs.values():
+            try:
+                pub.undeclare()
+            except Exception:
+                pass
+
+    def _json_publisher(self, z: zenoh.Session, sess_name: str, key: zenoh.KeyExpr
+                        ) -> zenoh.Publisher:
+        pub = self._json.get(sess_name)
+        if pub is None:
+            pub = self._json[sess_name] = z.declare_publisher(
+                f"{key}/json", encoding=JSON)
+        return pub
 
     def _loop(self, z: zenoh.Session) -> None:
         reg = self.registry
@@ -72,6 +108,10 @@ class Publisher:
             # publication period to ~0.5 s at 50k samples/s over 100 sessions.
             wait = max(interval, cpu * (1 - PUBLISH_SHARE) / PUBLISH_SHARE)
             sessions = reg.sessions()
+            gate = self._json_gate
+            json_wanted = gate is not None and gate.matching_status.matching
+            if self._json and (not json_wanted or len(self._json) > len(sessions)):
+                self._close_json()          # nobody listens (or sessions went away)
             t0 = time.time()
             c0 = time.thread_time()
             lag = 0.0
@@ -98,8 +138,14 @@ class Publisher:
                                                  "estimate": without_stream(body["estimate"])})
                     payload = zenoh.ZBytes(wire.encode(body))
                     sess.reply_cache = (tag, payload, time.monotonic())
-                    z.put(reg.keyexpr(sess, "estimate"), payload)
+                    key = reg.keyexpr(sess, "estimate")
+                    z.put(key, payload, encoding=MSGPACK)
                     reg.counters["publications"] += 1
+                    if json_wanted:
+                        jpub = self._json_publisher(z, sess.name, key)
+                        if jpub.matching_status.matching:
+                            jpub.put(wire.encode_json(body))
+                            self.json_publications += 1
                     if sess.last_update > 0:
                         lag = max(lag, body["time"] - sess.last_update)
                 except Exception as exc:

@@ -15,6 +15,7 @@ that can be called without a network, with any object that has ``key_expr``,
 
 from __future__ import annotations
 
+import json
 import math
 import traceback
 from collections.abc import Callable
@@ -28,11 +29,23 @@ from . import logs
 from .config import DaemonConfig
 from .errors import DaemonError
 from .registry import Registry
-from .replies import describe, estimate_body, estimate_payload
+from .replies import (
+    JSON,
+    MSGPACK,
+    as_json,
+    describe,
+    encode_body,
+    estimate_body,
+    estimate_payload,
+    session_config,
+)
+from .sources import split_source
 
 MAX_AGE_LIMIT = 3600.0     # seconds: the largest ?max_age= an estimate query may ask for
 
 LIFECYCLE = ("create", "delete", "reset", "config", "stats")
+#: lifecycle arguments that are not config keys when given as selector parameters
+REQUEST_KEYS = ("kind", "exist_ok", "config", "v")
 
 
 class Queries:
@@ -81,11 +94,19 @@ class Queries:
                 params = query.parameters
                 history = int_param(params, "history", 0)
                 max_age = float_param(params, "max_age", 0.0, MAX_AGE_LIMIT)
+                fmt = wire.reply_format(params)
                 for sess in reg.matching(key, "estimate"):
-                    payload = (wire.encode(estimate_body(sess, self.daemon_id, history=history))
-                               if history else estimate_payload(sess, self.daemon_id, max_age))
-                    query.reply(reg.keyexpr(sess, "estimate"), payload)
-            except DaemonError as exc:
+                    if history:
+                        payload, enc = encode_body(
+                            estimate_body(sess, self.daemon_id, history=history), fmt)
+                    elif fmt == "json":
+                        payload = as_json(estimate_payload(sess, self.daemon_id, max_age))
+                        enc = JSON
+                    else:
+                        payload = estimate_payload(sess, self.daemon_id, max_age)
+                        enc = MSGPACK
+                    query.reply(reg.keyexpr(sess, "estimate"), payload, encoding=enc)
+            except (DaemonError, wire.WireError) as exc:
                 self._reply_err(query, exc.code, exc.message)
             except Exception as exc:
                 reg.count_error("internal")
@@ -109,25 +130,41 @@ class Queries:
         self._guarded(query, self._stats)
 
     def on_status(self, query: zenoh.Query) -> None:
-        self._guarded(query, lambda q: q.reply(
-            wire.daemon_key(self.prefix, self.daemon_id, "status"), wire.encode(self._status())))
+        def status(q: zenoh.Query) -> None:
+            payload, enc = encode_body(self._status(), wire.reply_format(q.parameters))
+            q.reply(wire.daemon_key(self.prefix, self.daemon_id, "status"), payload,
+                    encoding=enc)
+
+        self._guarded(query, status)
 
     # ------------------------------------------------------------- the work
     def _create(self, query: zenoh.Query) -> None:
         name = self._concrete_name(query, "create")
         if name is None:
             return
-        req = self._payload(query)
+        req = self._request(query)
         kind = req.get("kind")
         if not isinstance(kind, str):
             raise DaemonError("invalid_config", "kind: required (a string)")
         config = req.get("config", {})
         if not isinstance(config, dict):
             raise DaemonError("invalid_config", "config must be a map")
+        exist_ok = req.get("exist_ok", False)
+        if not isinstance(exist_ok, bool):
+            raise DaemonError("bad_parameter", f"exist_ok must be true or false, got "
+                                               f"{exist_ok!r}")
         existing = self.registry.get(name)
-        if existing is not None and req.get("exist_ok"):
-            normalized = estimators.create(kind, **config).config.to_dict()
-            if existing.kind == kind and existing.estimator.config.to_dict() == normalized:
+        if existing is not None and exist_ok:
+            est_config, source = split_source(config, self.prefix)
+            try:
+                normalized = estimators.create(kind, **est_config).config.to_dict()
+            except estimators.EstimatorError as exc:
+                raise DaemonError(exc.code, str(exc)) from None
+            except TypeError as exc:
+                raise DaemonError("invalid_config", str(exc)) from None
+            if source:
+                normalized.update(source)
+            if existing.kind == kind and session_config(existing) == normalized:
                 self._reply(query, name, "create",
                             describe(existing, self.daemon_id, created=False))
                 return
@@ -174,6 +211,7 @@ class Queries:
         self.registry.counters["queries"] += 1
         with query:
             try:
+                wire.reply_format(query.parameters)     # a bad format: before any work
                 handler(query)
             except (DaemonError, wire.WireError) as exc:
                 self._reply_err(query, exc.code, exc.message)
@@ -184,13 +222,19 @@ class Queries:
                 self._reply_err(query, "internal", repr(exc))
 
     def _reply_err(self, query: zenoh.Query, code: str, message: str) -> None:
+        """An error reply, in JSON when the query asked ``format=json`` (else msgpack)."""
         self.registry.count_error(code)
         logs.log("request_error", "warn", limit_key=(str(query.key_expr), code),
                  key=str(query.key_expr), code=code, message=message)
-        query.reply_err(wire.encode_error(code, message))
+        body = {"v": wire.VERSION, "code": code, "message": message}
+        if param(query.parameters, "format") == "json":
+            query.reply_err(wire.encode_json(body), encoding=JSON)
+        else:
+            query.reply_err(wire.encode(body), encoding=MSGPACK)
 
     def _reply(self, query: zenoh.Query, name: str, channel: str, body: dict[str, Any]) -> None:
-        query.reply(wire.channel_key(self.prefix, name, channel), wire.encode(body))
+        payload, enc = encode_body(body, wire.reply_format(query.parameters))
+        query.reply(wire.channel_key(self.prefix, name, channel), payload, encoding=enc)
 
     def _concrete_name(self, query: zenoh.Query, channel: str) -> str | None:
         """Name addressed by a lifecycle query, or None when another daemon owns it.
@@ -214,6 +258,33 @@ class Queries:
             return None
         return name
 
+    def _request(self, query: zenoh.Query) -> dict[str, Any]:
+        """A lifecycle request: the payload (msgpack or JSON) and the selector parameters.
+
+        ``@create?kind=bbrf;n=3;m=20;exist_ok=true``: ``kind`` and ``exist_ok``
+        are request fields, every other parameter (but ``format``, ``history``,
+        ``max_age``) a config key, its value parsed as JSON where it parses. A
+        parameter overrides the same field or config key of the payload.
+        """
+        req = self._payload(query)
+        args = wire.selector_arguments(_items(query.parameters))
+        if not args:
+            return req
+        req = dict(req)
+        config = dict(req.get("config") or {}) if isinstance(req.get("config", {}), dict) \
+            else req.get("config")
+        for key, value in args.items():
+            if key == "config":
+                if not isinstance(value, dict) or not isinstance(config, dict):
+                    raise DaemonError("invalid_config", "config must be a map")
+                config.update(value)
+            elif key in REQUEST_KEYS:
+                req[key] = value
+            elif isinstance(config, dict):
+                config[key] = value
+        req["config"] = config
+        return req
+
     def _payload(self, query: zenoh.Query) -> dict[str, Any]:
         if query.payload is None:
             return {}
@@ -223,7 +294,17 @@ class Queries:
                                            f"max_payload_bytes={self.max_payload_bytes}")
         if not raw:
             return {}
-        obj = wire.decode(raw)
+        enc = str(query.encoding) if getattr(query, "encoding", None) is not None else ""
+        if raw[0] not in wire.MSGPACK_MAP_FIRST_BYTES and (
+                enc.startswith(("application/json", "text/json", "text/plain"))
+                or raw.lstrip()[:1] == b"{"):
+            try:
+                obj = json.loads(raw.decode("utf-8"))
+            except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+                raise DaemonError("bad_payload", f"request payload is not valid JSON: "
+                                                 f"{exc}") from None
+        else:
+            obj = wire.decode(raw)
         if not isinstance(obj, dict):
             raise DaemonError("bad_payload", "request payload must be a map")
         if obj.get("v", wire.VERSION) != wire.VERSION:
@@ -263,15 +344,24 @@ def float_param(params: Any, name: str, default: float, limit: float) -> float:
 
 
 def int_param(params: Any, name: str, default: int) -> int:
-    """A non-negative integer (negative values count as 0); ``bad_parameter`` otherwise.
+    """A non-negative integer; ``bad_parameter`` otherwise (``-1``, ``1.5``, ``abc``).
 
-    >>> int_param({"history": "5"}, "history", 0), int_param({"history": "-3"}, "history", 0)
+    >>> int_param({"history": "5"}, "history", 0), int_param({}, "history", 0)
     (5, 0)
     """
     value = param(params, name)
     if value is None:
         return default
+    text = str(value).strip()
+    if not (text.isascii() and text.isdigit()):
+        raise DaemonError("bad_parameter",
+                          f"{name} must be a non-negative integer, got {value!r}")
+    return int(text)
+
+
+def _items(params: Any) -> dict[str, str]:
+    """Selector parameters as a plain dict (zenoh ``Parameters`` or a mapping)."""
     try:
-        return max(0, int(value))
-    except ValueError:
-        raise DaemonError("bad_parameter", f"{name} must be an integer, got {value!r}") from None
+        return dict(params.items()) if hasattr(params, "items") else dict(params)
+    except Exception:
+        return {}
