@@ -83,11 +83,11 @@ class _Query:
     def __exit__(self, *exc: object) -> None:
         return None
 
-    def reply(self, key: object, payload: object) -> None:
+    def reply(self, key: object, payload: object, **_: object) -> None:
         data = payload.to_bytes() if hasattr(payload, "to_bytes") else payload
         self.replies.append((str(key), wire.decode(data)))
 
-    def reply_err(self, payload: bytes) -> None:
+    def reply_err(self, payload: bytes, **_: object) -> None:
         self.errors.append(wire.decode(payload))
 
 
