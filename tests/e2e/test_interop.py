@@ -255,3 +255,23 @@ def test_bad_json_and_csv_inputs_get_their_codes_and_a_control_stays_identical(l
     status = client.status()[0]
     for code, count in Counter(code for _, code in BAD_INPUTS).items():
         assert status["error_codes"].get(code, 0) >= count
+
+
+def test_a_source_created_by_selector_survives_a_restart(tmp_path):
+    snap = tmp_path / "frischd.snapshot"
+    key = f"sensors/{uuid.uuid4().hex[:8]}/flow"
+    with running_daemon("--snapshot", str(snap), tmp_path=tmp_path) as (proc, client):
+        created = _cli_json(proc.endpoint, f"frisch/rs/x/@create?kind=bbrf;n=3;m=20;"
+                                           f"source={key};source_format=csv;format=json")
+        assert created[0]["config"]["source"] == key
+    rows = _rows(50, 7)
+    with running_daemon("--snapshot", str(snap), tmp_path=tmp_path) as (proc, client):
+        cfg = client.config("rs/x")["rs/x"]["config"]
+        assert (cfg["source"], cfg["source_format"]) == (key, "csv")
+        out = _cli(proc.endpoint, "put", "-k", key, f"--value={_csv(rows)}")
+        assert out.returncode == 0, out.stderr
+        stats = _wait(client, "rs/x", 50)
+        assert stats["stream"]["messages"] == 1 and stats["stream"]["errors"] == 0
+        client.create("rs/ref", "bbrf", **CONFIG)
+        client.feed("rs/ref", rows)
+        assert_close(_core(client.estimate("rs/x")), _core(client.estimate("rs/ref")))
