@@ -122,7 +122,8 @@ class IngestWorker:
         return {"ingest": {"pending_messages": self.pending(),
                            "pending_bytes": self.bytes_in - self.bytes_out,
                            "backpressure_waits": self.waits, "passes": self.passes,
-                           "busy_seconds": round(self.busy_seconds, 6)}}
+                           "busy_seconds": round(self.busy_seconds, 6),
+                           "sources": self.registry.sources.status()}}
 
     def _pull(self) -> bool:
         """Move samples from zenoh's channel into the queue, within one pass's bounds.
