@@ -149,7 +149,8 @@ class Queries:
         config = req.get("config", {})
         if not isinstance(config, dict):
             raise DaemonError("invalid_config", "config must be a map")
-        exist_ok = req.get("exist_ok", False)
+        exist_ok = req.get("exist_ok")
+        exist_ok = False if exist_ok is None else exist_ok
         if not isinstance(exist_ok, bool):
             raise DaemonError("bad_parameter", f"exist_ok must be true or false, got "
                                                f"{exist_ok!r}")
