@@ -48,6 +48,8 @@ SMALL_PASS = 1000           # fewer queued than this: wait (up to MAX_WAIT) for 
 MAX_WAIT = 0.005            # seconds a pass may be delayed to gather a bigger batch
 YIELD_EVERY = 0.0001        # seconds of work in a pass between GIL yields (query latency)
 MAX_GROUP_ROWS = 200_000    # rows joined into one update
+SOURCE_SHARE = 1000         # source messages a pass may take beyond a full @samples share
+SOURCE_SHARE_BYTES = 1 << 20
 _MAP_FIRST = wire.MSGPACK_MAP_FIRST_BYTES
 
 
@@ -176,8 +178,10 @@ class IngestWorker:
             room -= 1
             item = None
         self.bytes_in += taken
-        if self.registry.sources.channels and not full:
-            full = self._pull_sources(room, budget - taken)
+        if self.registry.sources.channels:
+            # every pass takes some source messages, even when @samples filled it
+            full = self._pull_sources(max(room, SOURCE_SHARE),
+                                      max(budget - taken, SOURCE_SHARE_BYTES)) or full
         return full
 
     def _pull_sources(self, room: int, budget: int) -> bool:

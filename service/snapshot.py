@@ -286,9 +286,11 @@ class Snapshotter:
             try:
                 info = self.write("request")
                 query.reply(wire.daemon_key(self.prefix, self.daemon_id, "snapshot"),
-                            wire.encode({"v": wire.VERSION, "daemon": self.daemon_id, **info}))
+                            wire.encode({"v": wire.VERSION, "daemon": self.daemon_id, **info}),
+                            encoding=wire.MSGPACK_ENCODING)
             except Exception as exc:
-                query.reply_err(wire.encode_error("snapshot_failed", repr(exc)))
+                query.reply_err(wire.encode_error("snapshot_failed", repr(exc)),
+                                encoding=wire.MSGPACK_ENCODING)
 
     def status(self) -> dict[str, Any]:
         """The ``snapshot`` part of the daemon's status reply."""
