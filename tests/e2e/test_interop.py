@@ -9,9 +9,11 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 import uuid
 from collections import Counter
@@ -113,28 +115,40 @@ def test_zenoh_cli_subscribes_to_json_publications(live):
     proc, client = live
     ep = proc.endpoint
     client.create("sub/x", "bbrf", **CONFIG)
+    key = "frisch/sub/x/@estimate/json"
     cmd = [str(ZENOH_CLI), "--connect", ep, "--mode", "client",
            "--cfg", "scouting/multicast/enabled:false",
-           "subscribe", "-k", "frisch/sub/x/@estimate/json", "--decoder", "json"]
+           "subscribe", "-k", key, "--decoder", "json"]
     sub = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    lines: queue.Queue[str] = queue.Queue()
+
+    def read() -> None:
+        assert sub.stdout is not None
+        for line in sub.stdout:
+            lines.put(line)
+
+    threading.Thread(target=read, daemon=True).start()
+    probe = client.z.declare_publisher(key)       # matches once the CLI's subscriber is up
     try:
-        time.sleep(1.5)                                   # the subscriber is declared
+        deadline = time.monotonic() + 20
+        while not probe.matching_status.matching:
+            assert time.monotonic() < deadline, "the zenoh CLI never subscribed"
+            time.sleep(0.05)
         rows = _rows(200, 2)
         client.feed("sub/x", rows)
-        deadline = time.monotonic() + 20
         last = None
-        assert sub.stdout is not None
-        while time.monotonic() < deadline:
-            line = sub.stdout.readline()
-            if not line:
-                break
-            body = json.loads(line)
+        while time.monotonic() < deadline + 10:
+            try:
+                body = json.loads(lines.get(timeout=0.5))
+            except queue.Empty:
+                continue
             last = body
             if body["estimate"]["samples"] == 200:
                 break
         assert last is not None and last["estimate"]["samples"] == 200
         assert_close(_core(last["estimate"]), _core(client.estimate("sub/x")))
     finally:
+        probe.undeclare()
         sub.kill()
         sub.wait(timeout=5)
 
