@@ -298,7 +298,8 @@ class IngestWorker:
 
     def _text(self, sess: Session, payload: bytes, exc: wire.WireError) -> wire.Samples | None:
         """A payload msgpack refused: JSON or CSV samples, or the msgpack error counted."""
-        fmt = wire.text_format(payload, getattr(payload, "encoding", None))
+        fmt = (wire.text_format(payload, getattr(payload, "encoding", None))
+               if exc.code == "bad_payload" else None)          # too_large stays too_large
         if fmt is not None:
             lim = self.limits
             try:

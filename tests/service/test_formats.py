@@ -117,6 +117,13 @@ def test_bad_text_samples_get_their_code_and_change_nothing(what, payload, encod
     assert d.registry.error_codes == {code: 1}
 
 
+def test_a_text_payload_over_the_limit_is_too_large():
+    d = _daemon()
+    d.ingest.limits.max_payload_bytes = 64
+    d.ingest.process([(KEY, _text(_csv(_rows(10))))])
+    assert d.registry.get("t/x").errors == {"too_large": 1}
+
+
 def test_msgpack_errors_keep_their_codes():
     d = _daemon()
     d.ingest.process([(KEY, b""), (KEY, b"\xc1\xff"), (KEY, wire.encode([1, 2, 3]))])
