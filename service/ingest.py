@@ -137,6 +137,7 @@ class IngestWorker:
         """
         src = self._source
         q = self.queue
+        map_first = _MAP_FIRST
         room = MAX_DRAIN - len(q)
         budget = self.max_pending_bytes - (self.bytes_in - self.bytes_out)
         taken = 0
@@ -161,7 +162,7 @@ class IngestWorker:
                 if sample is None:
                     break
                 data = sample.payload.to_bytes()
-                if data and data[0] in _MAP_FIRST:
+                if data and data[0] in map_first:    # msgpack: the encoding is never read
                     item = (str(sample.key_expr), data)
                 else:                             # not msgpack: JSON or CSV text?
                     data = TextPayload(data)
