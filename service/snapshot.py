@@ -119,6 +119,7 @@ def session_record(sess: Session) -> dict[str, Any]:
             "errors": dict(sess.errors), "version": int(sess.version),
             "created": sess.created, "last_update": sess.last_update,
             "samples": int(sess.estimator.samples),
+            "source": sess.source,       # sessions fed from an existing key (sources.py)
         }
 
 
@@ -291,7 +292,7 @@ class Snapshotter:
                     state = record_state(rec)
                     est = estimators.from_state(state)
                     check_restorable(est, reg)
-                    sess = reg.insert(name, est)
+                    sess = reg.insert(name, est, source=rec.get("source"))
                     apply_record(sess, rec)
                     restored += 1
                 except Exception as exc:
@@ -377,9 +378,11 @@ class Snapshotter:
             try:
                 info = self.write("request")
                 query.reply(wire.daemon_key(self.prefix, self.daemon_id, "snapshot"),
-                            wire.encode({"v": wire.VERSION, "daemon": self.daemon_id, **info}))
+                            wire.encode({"v": wire.VERSION, "daemon": self.daemon_id, **info}),
+                            encoding=wire.MSGPACK_ENCODING)
             except Exception as exc:
-                query.reply_err(wire.encode_error("snapshot_failed", repr(exc)))
+                query.reply_err(wire.encode_error("snapshot_failed", repr(exc)),
+                                encoding=wire.MSGPACK_ENCODING)
 
     def status(self) -> dict[str, Any]:
         """The ``snapshot`` part of the daemon's status reply."""
