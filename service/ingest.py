@@ -30,15 +30,15 @@ import time
 import traceback
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import zenoh
 
-from frisch import estimators, wire
+from frisch import wire
 
 from . import logs
+from .batches import apply_group
 from .config import Limits
 from .registry import Registry
-from .sources import SourcePayload
+from .sources import SourcePayload, source_samples
 
 if TYPE_CHECKING:
     from .session import Session
@@ -47,7 +47,6 @@ MAX_DRAIN = 20_000          # messages taken per pass: bounds the latency of a p
 SMALL_PASS = 1000           # fewer queued than this: wait (up to MAX_WAIT) for more
 MAX_WAIT = 0.005            # seconds a pass may be delayed to gather a bigger batch
 YIELD_EVERY = 0.0001        # seconds of work in a pass between GIL yields (query latency)
-MAX_GROUP_ROWS = 200_000    # rows joined into one update
 SOURCE_SHARE = 1000         # source messages a pass may take beyond a full @samples share
 SOURCE_SHARE_BYTES = 1 << 20
 _MAP_FIRST = wire.MSGPACK_MAP_FIRST_BYTES
@@ -349,99 +348,3 @@ class IngestWorker:
         reg.count_error("unknown_session")
         logs.log("bad_samples", "warn", limit_key=(name, "unknown_session"),
                  session=name, code="unknown_session", message="no such session")
-
-
-def source_samples(payload: bytes, fmt: str, width: int, lim: Limits) -> wire.Samples:
-    """A source message in ``fmt`` (``json``, ``csv``, ``f64``, ``msgpack``) -> Samples.
-
-    ``json`` takes a bare number too (a one-column session); ``f64`` is raw
-    little-endian float64, ``width`` values a row. Raises WireError.
-    """
-    rows_limit, cols_limit = lim.max_rows_per_message, lim.max_width
-    if fmt == "msgpack":
-        return wire.parse_samples(payload, rows_limit, cols_limit)
-    if fmt == "f64":
-        rows = wire.decode_f64_samples(payload, width, max_rows=rows_limit)
-        return wire.Samples(None, bytes(payload), rows.shape[0], width, None, None)
-    rows, pub, seq = wire.decode_text_samples(payload, fmt, max_rows=rows_limit,
-                                              max_cols=cols_limit, allow_scalar=True)
-    return wire.Samples(rows, None, rows.shape[0], rows.shape[1], pub, seq)
-
-
-def apply_group(sess: Session, msgs: list[wire.Samples]) -> tuple[int, list[tuple[str, int, int]]]:
-    """Apply one session's messages in order. -> (accepted rows, [(code, messages, rows)])."""
-    width = sess.estimator.width
-    failures: dict[str, list[int]] = {}
-    with sess.lock:
-        st = sess.stream
-        st["messages"] += len(msgs)
-        parts: list[wire.Samples] = []
-        for m in msgs:
-            skip = sess.position(m.pub, m.seq, m.r)
-            if skip is None:
-                continue                          # a replay: counted as duplicates
-            if m.c != width or m.r == 0:
-                code = "empty_batch" if m.r == 0 else "bad_width"
-                st["rejected"] += m.r - skip
-                sess.record_error(code)
-                f = failures.setdefault(code, [0, 0])
-                f[0] += 1
-                f[1] += m.r - skip
-                continue
-            if skip:
-                m = m.tail(skip)
-            parts.append(m)
-        if not parts:
-            return 0, [(c, v[0], v[1]) for c, v in failures.items()]
-        accepted = 0
-        if len(parts) == 1 or sum(p.r for p in parts) > MAX_GROUP_ROWS:
-            chunks = [[p] for p in parts] if len(parts) > 1 else [parts]
-        else:
-            chunks = [parts]
-        for chunk in chunks:
-            try:
-                rows = _join(chunk, width)
-                sess.estimator.update(rows)
-                accepted += rows.shape[0]
-            except Exception as exc:
-                if len(chunk) == 1:
-                    _reject(sess, chunk[0], _code(sess, exc), failures)
-                    continue
-                for p in chunk:                  # find the bad message(s)
-                    try:
-                        sess.estimator.update(_join([p], width))
-                        accepted += p.r
-                    except Exception as exc1:
-                        _reject(sess, p, _code(sess, exc1), failures)
-        if accepted:
-            st["samples"] += accepted
-            sess.version += 1
-            sess.last_update = time.time()
-    return accepted, [(c, v[0], v[1]) for c, v in failures.items()]
-
-
-def _code(sess: Session, exc: Exception) -> str:
-    """An estimator's refusal keeps its code; anything else is a bug, logged with a trace."""
-    if isinstance(exc, estimators.EstimatorError):
-        return exc.code
-    logs.log("internal_error", "error", session=sess.name, code="internal", message=repr(exc),
-             trace=traceback.format_exc(limit=4))
-    return "internal"
-
-
-def _reject(sess: Session, m: wire.Samples, code: str, failures: dict[str, list[int]]) -> None:
-    sess.stream["rejected"] += m.r
-    sess.record_error(code)
-    f = failures.setdefault(code, [0, 0])
-    f[0] += 1
-    f[1] += m.r
-
-
-def _join(parts: list[wire.Samples], width: int) -> np.ndarray:
-    if all(p.raw is not None for p in parts):
-        # a bytearray copy: estimators get a writable array that owns its memory
-        raw = bytearray().join(p.raw for p in parts)  # type: ignore[misc]
-        return np.frombuffer(raw, dtype="<f8").reshape(-1, width)
-    arrs: list[Any] = [p.rows if p.rows is not None else
-                       np.frombuffer(p.raw, dtype="<f8").reshape(-1, width) for p in parts]
-    return arrs[0] if len(arrs) == 1 else np.concatenate(arrs)

@@ -30,13 +30,16 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import zenoh
 
 from frisch import wire
 
 from .errors import DaemonError
+
+if TYPE_CHECKING:
+    from .config import Limits
 
 SOURCE_KEYS = ("source", "source_format")
 SOURCE_FORMATS = ("json", "csv", "f64", "msgpack")
@@ -181,3 +184,20 @@ class Sources:
         with self._lock:
             return {"subscribers": len(self._by_key),
                     "sessions": sum(len(s.names) for s in self._by_key.values())}
+
+
+def source_samples(payload: bytes, fmt: str, width: int, lim: Limits) -> wire.Samples:
+    """A source message in ``fmt`` (``json``, ``csv``, ``f64``, ``msgpack``) -> Samples.
+
+    ``json`` takes a bare number too (a one-column session); ``f64`` is raw
+    little-endian float64, ``width`` values a row. Raises WireError.
+    """
+    rows_limit, cols_limit = lim.max_rows_per_message, lim.max_width
+    if fmt == "msgpack":
+        return wire.parse_samples(payload, rows_limit, cols_limit)
+    if fmt == "f64":
+        rows = wire.decode_f64_samples(payload, width, max_rows=rows_limit)
+        return wire.Samples(None, bytes(payload), rows.shape[0], width, None, None)
+    rows, pub, seq = wire.decode_text_samples(payload, fmt, max_rows=rows_limit,
+                                              max_cols=cols_limit, allow_scalar=True)
+    return wire.Samples(rows, None, rows.shape[0], rows.shape[1], pub, seq)
