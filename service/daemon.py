@@ -68,31 +68,24 @@ class Daemon:
         self.registry = Registry(config.prefix, config.owns, config.limits,
                                  history=config.history)
         self.snapshots = Snapshotter(self.registry, config) if config.snapshot else None
-        self.ingest = IngestWorker(self.registry, config.limits)
-        self.queries = Queries(self.registry, config, status=self.status)
+        self.ingest = IngestWorker(self.registry, config.limits,
+                                   observe_pass=self._observe_ingest_pass)
+        self.queries = Queries(self.registry, config, status=self.status,
+                               observe=self._observe_query)
         self.publisher = Publisher(self.registry, config)
         self.metrics = Metrics(self.registry, self.publisher, config, status=self.status)
-        self._instrument()
         self.zsession: zenoh.Session | None = None
         self.zenoh_id: str | None = None
         self._token: Any = None
         self._running = False
         self._stopped = False
 
-    def _instrument(self) -> None:
-        """Latency histograms: the queryable handlers and the ingest pass, timed.
+    # the latency histograms: the parts report their timings, the metrics keep them
+    def _observe_query(self, channel: str, seconds: float) -> None:
+        self.metrics.observe_query(channel, seconds)
 
-        Every ``Queries.on_<channel>`` is a complete handler and
-        ``IngestWorker.process`` is one pass; the instance attributes set here
-        wrap them (``Queries.declare`` and the worker look them up on the
-        instance), so the parts need no metrics code of their own.
-        """
-        q = self.queries
-        for channel in ("estimate", "create", "delete", "reset", "config", "stats", "status"):
-            handler = getattr(q, f"on_{channel}", None)
-            if handler is not None:
-                setattr(q, f"on_{channel}", self.metrics.timed_query(channel, handler))
-        self.ingest.process = self.metrics.timed_ingest(self.ingest.process)
+    def _observe_ingest_pass(self, seconds: float) -> None:
+        self.metrics.observe_ingest_pass(seconds)
 
     # ================================================================ lifecycle
     def start(self) -> Daemon:

@@ -28,6 +28,7 @@ import collections
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import zenoh
@@ -70,9 +71,11 @@ class IngestWorker:
     ``process(batch)`` is one pass over ``(key, payload)`` pairs (no network).
     """
 
-    def __init__(self, registry: Registry, limits: Limits) -> None:
+    def __init__(self, registry: Registry, limits: Limits,
+                 observe_pass: Callable[[float], None] | None = None) -> None:
         self.registry = registry
         self.limits = limits
+        self.observe_pass = observe_pass     # told each pass's seconds (latency histogram)
         self.queue: collections.deque = collections.deque()
         self._wake = threading.Event()   # set by stop()
         self._stop = threading.Event()
@@ -235,8 +238,11 @@ class IngestWorker:
                 self.registry.count_error("internal")
                 logs.log("internal_error", "error", code="internal", message=repr(exc),
                          trace=traceback.format_exc(limit=4))
-            self.busy_seconds += time.perf_counter() - t0
+            took = time.perf_counter() - t0
+            self.busy_seconds += took
             self.passes += 1
+            if self.observe_pass is not None:
+                self.observe_pass(took)
             self.bytes_out += sum(len(p) for _, p in batch)
 
     # ------------------------------------------------------------------ work

@@ -22,7 +22,6 @@ daemons can run in one process) holding:
 
 from __future__ import annotations
 
-import functools
 import math
 import socket
 import threading
@@ -112,32 +111,6 @@ class Metrics:
     def observe_ingest_pass(self, seconds: float) -> None:
         """One ingest pass took ``seconds`` (latency histogram)."""
         self.ingest_pass_seconds.observe(seconds)
-
-    def timed_query(self, channel: str, handler: Callable[[Any], None]) -> Callable[[Any], None]:
-        """``handler`` (a queryable callback) timed into the query histogram."""
-        observe = self.query_seconds.labels(channel).observe
-
-        @functools.wraps(handler)
-        def timed(query: Any) -> None:
-            t0 = time.perf_counter()
-            try:
-                handler(query)
-            finally:
-                observe(time.perf_counter() - t0)
-        return timed
-
-    def timed_ingest(self, process: Callable[[Any], None]) -> Callable[[Any], None]:
-        """``process`` (one ingest pass over a batch) timed into the ingest histogram."""
-        observe = self.ingest_pass_seconds.observe
-
-        @functools.wraps(process)
-        def timed(batch: Any) -> None:
-            t0 = time.perf_counter()
-            try:
-                process(batch)
-            finally:
-                observe(time.perf_counter() - t0)
-        return timed
 
     # ------------------------------------------------------------------ rates
     def _counts(self) -> dict[str, int]:

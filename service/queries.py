@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 import traceback
 from collections.abc import Callable
 from typing import Any
@@ -52,12 +53,15 @@ class Queries:
     """The queryables of one daemon, answering from ``registry``.
 
     ``status`` is called for every ``@daemon/<id>/status`` query (the daemon
-    assembles it from all its parts).
+    assembles it from all its parts); ``observe(channel, seconds)``, when given,
+    is told how long each declared handler took (the latency histogram).
     """
 
     def __init__(self, registry: Registry, config: DaemonConfig,
-                 status: Callable[[], dict[str, Any]]) -> None:
+                 status: Callable[[], dict[str, Any]],
+                 observe: Callable[[str, float], None] | None = None) -> None:
         self.registry = registry
+        self.observe = observe
         self.daemon_id = config.id
         self.prefix = config.prefix
         self.max_payload_bytes = config.limits.max_payload_bytes
@@ -68,13 +72,28 @@ class Queries:
     def declare(self, z: zenoh.Session) -> None:
         """Declare every queryable on ``z`` (``@estimate`` first, status last)."""
         p = self.prefix
-        self._entities.append(
-            z.declare_queryable(wire.channel_key(p, "**", "estimate"), self.on_estimate))
+        self._entities.append(z.declare_queryable(wire.channel_key(p, "**", "estimate"),
+                                                  self._timed("estimate", self.on_estimate)))
         for channel in LIFECYCLE:
+            handler = self._timed(channel, getattr(self, f"on_{channel}"))
             self._entities.append(z.declare_queryable(wire.channel_key(p, "**", channel),
-                                                      getattr(self, f"on_{channel}")))
+                                                      handler))
         self._entities.append(z.declare_queryable(wire.daemon_key(p, self.daemon_id, "status"),
-                                                  self.on_status))
+                                                  self._timed("status", self.on_status)))
+
+    def _timed(self, channel: str, handler: Callable[[zenoh.Query], None]
+               ) -> Callable[[zenoh.Query], None]:
+        observe = self.observe
+        if observe is None:
+            return handler
+
+        def timed(query: zenoh.Query) -> None:
+            t0 = time.perf_counter()
+            try:
+                handler(query)
+            finally:
+                observe(channel, time.perf_counter() - t0)
+        return timed
 
     def undeclare(self) -> None:
         for ent in reversed(self._entities):
