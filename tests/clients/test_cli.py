@@ -10,7 +10,7 @@ import time
 import numpy as np
 
 from frisch import estimators
-from tests.compare import assert_close
+from frisch.estimators.checks import assert_close
 from tests.e2e_support import ROOT, DaemonProcess, connect_client
 
 

@@ -18,7 +18,7 @@ import pytest
 
 from frisch import estimators, wire
 from frisch.clients.client import FrischError
-from tests.compare import assert_close
+from frisch.estimators.checks import assert_close
 from tests.e2e_support import DaemonProcess, connect_client
 
 PAPER_NOISE = [0.3, 0.3, 0.3 * (1.5**2 + 1.2**2)]     # delta * var(x_i), BBRF paper §IV

@@ -25,7 +25,7 @@ import pytest
 import zenoh
 
 from frisch import estimators
-from tests.compare import assert_close
+from frisch.estimators.checks import assert_close
 from tests.e2e_support import running_daemon
 
 pytestmark = pytest.mark.e2e

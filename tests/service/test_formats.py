@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 from frisch import estimators, wire
+from frisch.estimators.checks import assert_close
 from frisch.service import Daemon, DaemonConfig, DaemonError
 from frisch.service.ingest import TextPayload
 from frisch.service.queries import int_param
 from frisch.service.sources import Source, SourcePayload, split_source
-from tests.compare import assert_close
 
 KEY = "frisch/t/x/@samples"
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from frisch import estimators, wire
+from frisch.estimators.checks import assert_close
 from frisch.service import Daemon, DaemonConfig
-from tests.compare import assert_close
 from tests.e2e_support import running_daemon
 
 KEY = "frisch/g/x/@samples"
