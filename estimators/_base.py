@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -106,6 +107,10 @@ class Estimator:
     #: of RSS). The daemon imports them when a session is created, so the first
     #: update does not stall the ingest worker for the import.
     preload: ClassVar[tuple[str, ...]] = ()
+    #: True when ``_estimate`` already returns plain Python (lists, floats, ints,
+    #: bools, str; no tuples, no numpy): ``estimate()`` then skips the
+    #: ``to_plain`` copy (the conformance suite checks the claim).
+    plain_estimate: ClassVar[bool] = False
     #: The largest ``|x|`` a row may hold (``update`` refuses larger entries with code
     #: ``degenerate``, state unchanged). Each kind derives it from the highest power of
     #: a row its accumulations form: sums of ``x x^T`` (squares) stay finite below
@@ -157,8 +162,22 @@ class Estimator:
         non-convergent eigenproblem, a root bracket that does not exist) gives
         ``ready: false`` with a ``reason`` and the flag ``solve_failed``.
         """
+        return self._finish(self._estimate)
+
+    @classmethod
+    def estimate_many(cls, estimators: Sequence[Estimator]) -> list[dict[str, Any]]:
+        """``[e.estimate() for e in estimators]``, the same numbers (estimators of ``cls``).
+
+        A kind may override it to solve many sessions of one config in batched
+        numpy calls (``bbrf`` does); the conformance suite checks that both
+        agree for every kind.
+        """
+        return [e.estimate() for e in estimators]
+
+    def _finish(self, solve: Callable[[], dict[str, Any]]) -> dict[str, Any]:
+        """``estimate()`` around ``solve`` (the kind's ``_estimate`` or its batched form)."""
         try:
-            est = self._estimate()
+            est = solve()
         except (ArithmeticError, ValueError) as exc:   # LinAlgError is a ValueError
             est = {"ready": False, "flags": ["solve_failed"],
                    "reason": f"no solution for this state ({type(exc).__name__}: {exc})"}
@@ -166,7 +185,7 @@ class Estimator:
         out.update(est)
         out.setdefault("ready", True)
         flags = list(out.get("flags", []))
-        plain = to_plain(out)
+        plain = out if self.plain_estimate else to_plain(out)
         if not _all_finite(plain):          # rare: find and null the offending values
             for path in _non_finite_paths(plain):
                 _set_path(plain, path, None)
@@ -292,7 +311,11 @@ def _all_finite(obj: Any) -> bool:
         return obj - obj == 0.0
     if t is dict:
         for v in obj.values():
-            if not _all_finite(v):
+            tv = type(v)
+            if tv is float:                 # inline: most values are plain floats
+                if not v - v == 0.0:
+                    return False
+            elif (tv is dict or tv is list) and not _all_finite(v):
                 return False
         return True
     if t is list:

@@ -292,6 +292,47 @@ def check_extreme_rows(kind: str | type[Estimator]) -> None:
                 assert out.get("reason"), f"{what}: not ready without a reason"
 
 
+def check_estimate_many_equals_estimate(kind: str | type[Estimator]) -> None:
+    """``cls.estimate_many(ests)`` gives what each ``estimate()`` gives (to 1e-12 relative).
+
+    Kinds with a batched solve (``bbrf``) override ``estimate_many``; the others
+    inherit the one-by-one form. Estimators of several stream lengths (none,
+    a partial window, many windows) are solved together; each one's own
+    ``estimate()`` afterwards must not be changed by the batched solve's caches.
+    A kind that claims ``plain_estimate`` must return exact plain types.
+    """
+    cls = _cls(kind)
+    cfg = cls.example_config()
+    ests = []
+    for i, n_rows in enumerate((0, 1, 7, 37, N_ROWS, 2 * N_ROWS, N_ROWS)):
+        est = cls(**cfg)
+        if n_rows:
+            est.update(cls.simulate(cfg, n_rows, np.random.default_rng(11 + i)))
+        ests.append(est)
+    single = [type(e).from_state(e.state()).estimate() for e in ests]
+    for what, many in (("estimate_many", cls.estimate_many(ests)),
+                       ("estimate_many again", cls.estimate_many(ests)),
+                       ("estimate() after estimate_many", [e.estimate() for e in ests])):
+        assert len(many) == len(single), f"{cls.kind}: {what} gave {len(many)} estimates"
+        for i, (a, b) in enumerate(zip(many, single, strict=True)):
+            assert_close(a, b, f"{cls.kind} {what} [{i}]", rtol=1e-12, atol=0.0)
+            if cls.plain_estimate:
+                _assert_plain_types(a, f"{cls.kind} {what} [{i}]")
+
+
+def _assert_plain_types(obj: Any, path: str) -> None:
+    t = type(obj)
+    if t is dict:
+        for k, v in obj.items():
+            assert type(k) is str, f"{path}: key {k!r}"
+            _assert_plain_types(v, f"{path}.{k}")
+    elif t is list:
+        for i, v in enumerate(obj):
+            _assert_plain_types(v, f"{path}[{i}]")
+    else:
+        assert obj is None or t in (float, int, bool, str), f"{path}: {t.__name__} {obj!r}"
+
+
 def all_checks() -> list[Callable[..., None]]:
     """Every check, in the order :func:`check_estimator` runs them."""
     return [
@@ -305,6 +346,7 @@ def all_checks() -> list[Callable[..., None]]:
         check_single_rows_equal_one_batch,
         check_split_batches_equal_one_batch,
         check_extreme_rows,
+        check_estimate_many_equals_estimate,
     ]
 
 

@@ -5,7 +5,9 @@ A session is published when it changed since its last publication, at most every
 less often, so that its solve takes at most ~10% of the time between its
 publications. A publication pass as a whole takes at most ``PUBLISH_SHARE`` of
 wall time. Each publication also goes into the session's history ring, and its
-encoded bytes become the cached reply to ``@estimate`` queries.
+encoded bytes become the cached reply to ``@estimate`` queries. Changed sessions
+of a kind with a batched solve (``bbrf``) are solved a chunk at a time in one
+call first (:mod:`.prime`), so their publications are cache lookups.
 
 The same publications in JSON go to ``<prefix>/<name>/@estimate/json``, and
 cost nothing while nobody subscribes there: one publisher on
@@ -27,11 +29,22 @@ from frisch import wire
 
 from . import logs
 from .config import DaemonConfig
+from .prime import pass_chunks, prime
 from .registry import Registry
 from .replies import JSON, MSGPACK, estimate_body, without_stream
+from .session import Session
 
 PUBLISH_SHARE = 0.2   # at most this fraction of wall time goes to estimate publications
 YIELD_EVERY = 0.0003  # seconds of publishing between GIL yields (query latency)
+
+
+def _yield(last: float) -> float:
+    """Every ``YIELD_EVERY`` seconds let a waiting query thread take the GIL."""
+    now = time.perf_counter()
+    if now - last > YIELD_EVERY:
+        time.sleep(0)
+        return now
+    return last
 
 
 class Publisher:
@@ -95,18 +108,42 @@ class Publisher:
                 f"{key}/json", encoding=JSON)
         return pub
 
+    def _publish(self, z: zenoh.Session, sess: Session, t0: float, json_wanted: bool) -> float:
+        """Publish one session's estimate; returns its update -> publication lag."""
+        reg = self.registry
+        sess.last_publish = t0
+        try:
+            tag = sess.tag()
+            body = estimate_body(sess, self.daemon_id)
+            sess.published_version = body["estimate"]["stream"]["version"]
+            if self.keep_history:
+                with sess.lock:
+                    sess.history.append({"time": body["time"],
+                                         "estimate": without_stream(body["estimate"])})
+            payload = zenoh.ZBytes(wire.encode(body))
+            sess.reply_cache = (tag, payload, time.monotonic())
+            key = reg.keyexpr(sess, "estimate")
+            z.put(key, payload, encoding=MSGPACK)
+            reg.counters["publications"] += 1
+            if json_wanted:
+                jpub = self._json_publisher(z, sess.name, key)
+                if jpub.matching_status.matching:
+                    jpub.put(wire.encode_json(body))
+                    self.json_publications += 1
+            if sess.last_update > 0:
+                return body["time"] - sess.last_update
+        except Exception as exc:
+            reg.count_error("internal")
+            logs.log("publish_failed", "error", limit_key=(sess.name,),
+                     session=sess.name, code="internal", message=repr(exc))
+        return 0.0
+
     def _loop(self, z: zenoh.Session) -> None:
         reg = self.registry
         interval = self.interval
         wait = interval
-        cpu = 0.0
         stop = self._stop
         while not stop.wait(wait):
-            # budget: publication passes take at most PUBLISH_SHARE of the daemon's time.
-            # The pass's CPU time counts, not its wall time: under ingest a pass's wall
-            # time includes waiting for the GIL, and budgeting it stretched the
-            # publication period to ~0.5 s at 50k samples/s over 100 sessions.
-            wait = max(interval, cpu * (1 - PUBLISH_SHARE) / PUBLISH_SHARE)
             sessions = reg.sessions()
             gate = self._json_gate
             json_wanted = gate is not None and gate.matching_status.matching
@@ -114,44 +151,31 @@ class Publisher:
                 self._close_json()          # nobody listens (or sessions went away)
             t0 = time.time()
             c0 = time.thread_time()
+            due = [s for s in sessions if s.version != s.published_version
+                   # a kind whose estimate is expensive is published less often: its
+                   # solve takes at most ~10% of the time between its publications
+                   and t0 - s.last_publish >= 10 * s.estimate_cost]
             lag = 0.0
             last_yield = time.perf_counter()
-            for sess in sessions:
-                if sess.version == sess.published_version or stop.is_set():
-                    continue
-                now = time.perf_counter()
-                if now - last_yield > YIELD_EVERY:
-                    time.sleep(0)          # let a waiting query thread take the GIL
-                    last_yield = now
-                # a kind whose estimate is expensive is published less often: its
-                # solve takes at most ~10% of the time between its publications
-                if t0 - sess.last_publish < 10 * sess.estimate_cost:
-                    continue
-                sess.last_publish = t0
-                try:
-                    tag = sess.tag()
-                    body = estimate_body(sess, self.daemon_id)
-                    sess.published_version = body["estimate"]["stream"]["version"]
-                    if self.keep_history:
-                        with sess.lock:
-                            sess.history.append({"time": body["time"],
-                                                 "estimate": without_stream(body["estimate"])})
-                    payload = zenoh.ZBytes(wire.encode(body))
-                    sess.reply_cache = (tag, payload, time.monotonic())
-                    key = reg.keyexpr(sess, "estimate")
-                    z.put(key, payload, encoding=MSGPACK)
-                    reg.counters["publications"] += 1
-                    if json_wanted:
-                        jpub = self._json_publisher(z, sess.name, key)
-                        if jpub.matching_status.matching:
-                            jpub.put(wire.encode_json(body))
-                            self.json_publications += 1
-                    if sess.last_update > 0:
-                        lag = max(lag, body["time"] - sess.last_update)
-                except Exception as exc:
-                    reg.count_error("internal")
-                    logs.log("publish_failed", "error", limit_key=(sess.name,),
-                             session=sess.name, code="internal", message=repr(exc))
+            for chunk in pass_chunks(due):
+                if stop.is_set():
+                    break
+                last_yield = _yield(last_yield)
+                if len(chunk) > 1:
+                    try:
+                        prime(chunk)       # one batched solve; the puts below are lookups
+                    except Exception as exc:
+                        reg.count_error("internal")
+                        logs.log("prime_failed", "error", code="internal", message=repr(exc))
+                for sess in chunk:
+                    last_yield = _yield(last_yield)
+                    lag = max(lag, self._publish(z, sess, t0, json_wanted))
             self.lag = lag
             self.cycle = time.time() - t0
             cpu = time.thread_time() - c0
+            # budget: publication passes take at most PUBLISH_SHARE of the daemon's time.
+            # The pass's CPU time counts, not its wall time: under ingest a pass's wall
+            # time includes waiting for the GIL, and budgeting it stretched the
+            # publication period to ~0.5 s at 50k samples/s over 100 sessions.
+            wait = max(interval, cpu * (1 - PUBLISH_SHARE) / PUBLISH_SHARE)
+

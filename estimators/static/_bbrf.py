@@ -9,6 +9,7 @@ covariances [BBRF eq. 9] in ``_windows``.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -16,6 +17,7 @@ import numpy as np
 from .._base import Config, Estimator
 from .._errors import ConfigError, RowsError
 from .._validate import check_bool, check_choice, check_float, check_int
+from ._batch_sets import bbrf_estimates
 from ._common import (
     MAX_ABS,
     _check_noise_cov,
@@ -90,6 +92,7 @@ class BBRF(Estimator):
     max_abs = MAX_ABS
     ConfigClass = BBRFConfig
     row_recursive = True
+    plain_estimate = True
     columns = "x1..xn (n variables of the relation a1 x1 + ... + an xn = 0)"
     invalid_configs = [
         ({"n": 1}, "n"),
@@ -288,7 +291,16 @@ class BBRF(Estimator):
         self._last_set = (self._last_cov, fs)
         return fs
 
-    def _estimate(self) -> dict[str, Any]:
+    def _total_cov(self) -> np.ndarray:
+        cov = self._tot_scatter / self._tot_w
+        return cov if self._noise is None else cov + self._noise
+
+    @classmethod
+    def estimate_many(cls, estimators: Sequence[Estimator]) -> list[dict[str, Any]]:
+        """The Frisch sets of all in a few numpy calls (``_batch_sets``), same numbers."""
+        return bbrf_estimates(estimators)
+
+    def _estimate(self, total: Any = None) -> dict[str, Any]:
         cfg = self.config
         n, k = cfg.n, cfg.normalize
         flags: list[str] = []
@@ -322,10 +334,7 @@ class BBRF(Estimator):
             if not fs.maxcor_one:
                 flags.append("maxcor_not_one")
         if self._tot_w > 0:
-            cov = self._tot_scatter / self._tot_w
-            if self._noise is not None:
-                cov = cov + self._noise
-            tot = frisch_set(cov, k)
+            tot = frisch_set(self._total_cov(), k) if total is None else total
             if tot.ok and tot.bounded:
                 out.update(total_simplex_volume=tot.simplex_volume,
                            total_box_volume=tot.box_volume,
