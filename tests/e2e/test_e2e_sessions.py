@@ -196,7 +196,13 @@ def test_bad_puts_are_counted_and_change_nothing(three):
     assert stream["error_codes"] == {code: len(v) for code, v in bad.items()}
     after = c.estimate(name)
     assert _without_stream(after) == _without_stream(before)
+    # the put for the unknown session went last, on another key: it may be applied in
+    # the worker's next pass, after the session's own errors were counted
+    deadline = time.monotonic() + 5
     status = c.status()[0]
+    while "unknown_session" not in status["error_codes"] and time.monotonic() < deadline:
+        time.sleep(0.05)
+        status = c.status()[0]
     assert status["error_codes"]["unknown_session"] == 1
     for code, v in bad.items():
         assert status["error_codes"][code] == len(v)
