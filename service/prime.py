@@ -65,14 +65,14 @@ def prime(chunk: Sequence[Session]) -> None:
         for sess in chunk:
             sess.lock.acquire()
             held.append(sess)
-        todo = [s for s in chunk if s._cache_version != s.version or s._cache is None]
+        todo = [s for s in chunk if s.estimate_is_stale()]
         if not todo:
             return
         t0 = time.perf_counter()
         ests = type(todo[0].estimator).estimate_many([s.estimator for s in todo])
         cost = (time.perf_counter() - t0) / len(todo)
         for sess, est in zip(todo, ests, strict=True):
-            sess._cache, sess._cache_version, sess.estimate_cost = est, sess.version, cost
+            sess.store_estimate(est, cost)
     finally:
         for sess in held:
             sess.lock.release()

@@ -261,6 +261,15 @@ class Session:
         out["stream"] = self.stream_info()
         return out
 
+    def estimate_is_stale(self) -> bool:
+        """Whether samples arrived since the cached estimate (call with the lock held)."""
+        return self._cache_version != self.version or self._cache is None
+
+    def store_estimate(self, est: dict[str, Any], cost: float) -> None:
+        """Cache ``est``, solved elsewhere for the current version in ``cost`` seconds
+        (a batched solve of many sessions; call with the lock held)."""
+        self._cache, self._cache_version, self.estimate_cost = est, self.version, cost
+
     def current_estimate(self) -> dict[str, Any]:
         """A consistent estimate without holding the lock through a slow solve.
 
