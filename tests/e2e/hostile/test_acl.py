@@ -215,3 +215,17 @@ def test_acl_mtls_reader_cannot_forge_nor_declare(tmp_path) -> None:
     finally:
         d.stop()
 
+
+
+def test_acl_sensor_learns_the_daemons_subscriber(acl: AclSetup) -> None:
+    """A sensor's publisher must see the daemon's samples subscriber (matching status):
+    zenoh clients drop puts that match no subscriber they know of, so an ACL that keeps
+    the daemon's declarations from a sensor loses its rows once the client's interest is
+    answered (seen as a feed stuck at 80 of 120 rows under load)."""
+    with acl.session("sensor") as sensor:
+        pub = sensor.declare_publisher(f"{PREFIX}/site/a/@samples")
+        try:
+            wait_for(lambda: pub.matching_status.matching, 5.0,
+                     "the sensor's publisher matching the daemon's subscriber")
+        finally:
+            pub.undeclare()
