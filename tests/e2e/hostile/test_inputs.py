@@ -255,13 +255,13 @@ def test_memory_publisher_ids_of_1MiB(hostile: Hostile) -> None:
 
     64 MiB of payload pass through zenoh's channel and the ingest worker, and the
     allocator keeps what it once held, so the first round may grow RSS by about the
-    payload's size; the same round again must not grow it further (nothing is retained
-    per publisher id).
+    payload's size; the same round again must grow it by well under one round's 64 MiB
+    (40 MiB: the allocator still moves; kept ids would add 64 MiB).
     """
     name = hostile.fresh("mem-pub")
     hostile.d.create(name, "noisy-ar", {"n": 2})
     try:
-        for round_, limit in ((0, 2 * 64 * 2**20), (1, 16 * 2**20)):
+        for round_, limit in ((0, 2 * 64 * 2**20), (1, 40 * 2**20)):
             with guarded(hostile, rss_limit=limit) as info:
                 payloads = [samples_raw(np.array([[0.5]]),
                                         pub=f"{round_}{i:03d}" + "x" * 2**20, seq=0)
