@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import struct
 import time
-import traceback
 from typing import Any
 
 import msgpack
@@ -29,7 +28,7 @@ import zenoh
 from frisch import wire
 
 from ._stats import Decimator
-from ._workers import open_session
+from ._workers import open_session, worker_reporting
 
 _SEQ = struct.Struct(">Q")
 BURST = 256                 # messages between two clock reads when unpaced
@@ -136,8 +135,7 @@ def run_loop(pubs: list[Any], ring: PayloadRing, seqs: list[int], *, rate: float
 
 def publisher_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: int = 0) -> None:
     """Entry point of a publisher process (see the module docstring)."""
-    session = None
-    try:
+    with worker_reporting(conn) as closing:
         names: list[str] = spec["names"]
         rows = int(spec["rows"])
         data = spec.get("data")
@@ -145,6 +143,7 @@ def publisher_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: 
             data = make_data(spec["kind"], spec["config"], ring_rows(rows), int(spec["seed"]))
         ring = PayloadRing(data, rows, spec["pub_id"])
         session = open_session(spec)
+        closing.append(session)
         pubs = [session.declare_publisher(wire.channel_key(spec["prefix"], name, "samples"),
                                           congestion_control=zenoh.CongestionControl.BLOCK)
                 for name in names]
@@ -180,12 +179,3 @@ def publisher_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: 
         # keep the session open until the parent has seen every row arrive
         if conn.poll(float(spec.get("close_timeout", 300.0))):
             conn.recv()
-    except Exception:
-        try:
-            conn.send(("error", traceback.format_exc(limit=6)))
-        except Exception:
-            pass
-    finally:
-        if session is not None:
-            session.close()
-        conn.close()

@@ -18,13 +18,12 @@ Pipe protocol as in the publisher processes (:mod:`._publisher`).
 from __future__ import annotations
 
 import time
-import traceback
 from typing import Any
 
 import zenoh
 
 from ._latency import LatencyHistogram, queries_due, run_schedule
-from ._workers import open_session
+from ._workers import open_session, worker_reporting
 
 WARMUP_QUERIES = 5
 
@@ -40,9 +39,9 @@ def _one(querier: Any, parameters: str = "") -> tuple[int, int]:
 
 
 def query_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: int = 0) -> None:
-    session = None
-    try:
+    with worker_reporting(conn) as closing:
         session = open_session(spec)
+        closing.append(session)
         querier = session.declare_querier(spec["key"], consolidation=zenoh.ConsolidationMode.NONE,
                                           timeout=float(spec["timeout"]))
         wait_until = time.monotonic() + 10.0
@@ -85,12 +84,3 @@ def query_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: int 
                             "latency": latency.encode(), "service": service.encode()}))
         if conn.poll(float(spec.get("close_timeout", 300.0))):
             conn.recv()
-    except Exception:
-        try:
-            conn.send(("error", traceback.format_exc(limit=6)))
-        except Exception:
-            pass
-    finally:
-        if session is not None:
-            session.close()
-        conn.close()

@@ -17,7 +17,6 @@ every query with the ``(key, payload)`` replies it was given by a
 from __future__ import annotations
 
 import time
-import traceback
 from typing import Any
 
 import zenoh
@@ -25,11 +24,13 @@ import zenoh
 from frisch import wire
 from frisch.clients import zenoh_config
 
+from ._workers import worker_reporting
+
 
 def sink_main(conn: Any, spec: dict[str, Any]) -> None:
-    session = None
-    try:
+    with worker_reporting(conn) as closing:
         session = zenoh.open(zenoh_config(mode="peer", listen=[spec["endpoint"]]))
+        closing.append(session)
         count = [0]
 
         def on_sample(_sample: Any) -> None:
@@ -65,12 +66,3 @@ def sink_main(conn: Any, spec: dict[str, Any]) -> None:
             sub.undeclare()
         if queryable is not None:
             queryable.undeclare()
-    except Exception:
-        try:
-            conn.send(("error", traceback.format_exc(limit=6)))
-        except Exception:
-            pass
-    finally:
-        if session is not None:
-            session.close()
-        conn.close()

@@ -6,9 +6,11 @@ started (by its own Process object) if it did not exit by itself.
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import time
-from collections.abc import Callable
+import traceback
+from collections.abc import Callable, Iterator
 from multiprocessing.connection import wait as mp_wait
 from typing import Any
 
@@ -19,6 +21,22 @@ from frisch.clients import zenoh_config
 
 class WorkerError(RuntimeError):
     pass
+
+
+@contextlib.contextmanager
+def worker_reporting(conn: Any) -> Iterator[list[Any]]:
+    """The body of a worker process: a failure goes to the parent as ``("error", trace)``;
+    then the zenoh sessions appended to the yielded list are closed, then the pipe."""
+    closing: list[Any] = []
+    try:
+        yield closing
+    except Exception:
+        with contextlib.suppress(Exception):
+            conn.send(("error", traceback.format_exc(limit=6)))
+    finally:
+        for session in closing:
+            session.close()
+        conn.close()
 
 
 def open_session(spec: dict[str, Any]) -> Any:
