@@ -1,7 +1,11 @@
-"""One session's messages of an ingest pass, applied as one update.
+"""One session's messages of an ingest pass: checked, then applied as one update.
 
-The ingest worker (:mod:`frisch.service.ingest`) has checked every message on
-its own (schema, width, sequence numbers); :func:`apply_group` joins the rows
+:func:`check_messages` checks the payloads that arrived on one session's
+samples key. A stretch of them that is one publisher's consecutive run in
+the clients' exact layout is decoded at once
+(:func:`frisch.wire.parse_samples_run`, no dict per message); every other
+payload is checked on its own (:func:`frisch.wire.parse_samples`, then JSON
+or CSV text). Then :func:`apply_group` joins the rows
 of a session's valid messages into one array and makes one
 ``estimator.update`` call, so numpy's per-call overhead is paid once per
 group. Every kind gives the same estimate for any split of a stream into
@@ -12,8 +16,10 @@ one is refused, with its code counted on the session.
 
 from __future__ import annotations
 
+import itertools
 import time
 import traceback
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -23,9 +29,76 @@ from frisch import estimators, wire
 from . import logs
 
 if TYPE_CHECKING:
+    from .config import Limits
     from .session import Session
 
 MAX_GROUP_ROWS = 200_000    # rows joined into one update
+RUN_MIN = 8     # payloads of one key tried as one run: below, one by one is cheaper
+
+
+def check_messages(payloads: list[bytes], width: int, lim: Limits, group: list[wire.Samples],
+                   bad: Callable[[wire.WireError], None]) -> int:
+    """Check ``payloads`` (one session's key, in order) into ``group``.
+
+    ``bad`` is told the :class:`frisch.wire.WireError` of each refused payload
+    while it is handled (so no exception, its traceback and the decoded
+    message it holds outlive the handler). Returns how many messages were
+    decoded as runs. Runs of at least ``RUN_MIN`` equal-length messages are
+    tried as one (the whole list first, then each stretch of equal lengths:
+    a seq that widens changes the length); whatever is not a run is checked
+    message by message.
+    """
+    stretches = [payloads]
+    if len(payloads) >= RUN_MIN:
+        run = _as_run(payloads, width, lim)
+        if run is not None:
+            group.append(run)
+            return run.messages
+        stretches = [list(same) for _, same in itertools.groupby(payloads, len)]
+    in_runs = 0
+    parse = wire.parse_samples
+    for same in stretches:
+        run = _as_run(same, width, lim) if RUN_MIN <= len(same) < len(payloads) else None
+        if run is not None:
+            group.append(run)
+            in_runs += run.messages
+            continue
+        for payload in same:
+            try:
+                if len(payload) > lim.max_payload_bytes:
+                    raise wire.WireError("too_large", f"payload of {len(payload)} bytes exceeds "
+                                                      f"max_payload_bytes={lim.max_payload_bytes}")
+                group.append(parse(payload, lim.max_rows_per_message, lim.max_width))
+            except wire.WireError as exc:
+                text = _text(payload, exc, lim, bad)
+                if text is not None:
+                    group.append(text)
+    return in_runs
+
+
+def _as_run(payloads: list[bytes], width: int, lim: Limits) -> wire.Samples | None:
+    """``payloads`` as one run of ``width`` columns, or None (check them one by one)."""
+    if len(payloads[0]) > lim.max_payload_bytes:
+        return None
+    run = wire.parse_samples_run(payloads, lim.max_rows_per_message, lim.max_width)
+    return run if run is not None and run.c == width else None
+
+
+def _text(payload: bytes, exc: wire.WireError, lim: Limits, bad: Callable[[wire.WireError], None]
+          ) -> wire.Samples | None:
+    """A payload msgpack refused: JSON or CSV samples, or None after telling ``bad`` why."""
+    fmt = (wire.text_format(payload, getattr(payload, "encoding", None))
+           if exc.code == "bad_payload" else None)          # too_large stays too_large
+    if fmt is None:
+        bad(exc)
+        return None
+    try:
+        rows, pub, seq = wire.decode_text_samples(payload, fmt, max_rows=lim.max_rows_per_message,
+                                                  max_cols=lim.max_width)
+    except wire.WireError as exc1:
+        bad(exc1)
+        return None
+    return wire.Samples(rows, None, rows.shape[0], rows.shape[1], pub, seq)
 
 
 def apply_group(sess: Session, msgs: list[wire.Samples]) -> tuple[int, list[tuple[str, int, int]]]:
@@ -34,7 +107,7 @@ def apply_group(sess: Session, msgs: list[wire.Samples]) -> tuple[int, list[tupl
     failures: dict[str, list[int]] = {}
     with sess.lock:
         st = sess.stream
-        st["messages"] += len(msgs)
+        st["messages"] += sum(m.messages for m in msgs)
         parts: list[wire.Samples] = []
         for m in msgs:
             skip = sess.position(m.pub, m.seq, m.r)
@@ -64,10 +137,11 @@ def apply_group(sess: Session, msgs: list[wire.Samples]) -> tuple[int, list[tupl
                 sess.estimator.update(rows)
                 accepted += rows.shape[0]
             except Exception as exc:
-                if len(chunk) == 1:
+                if len(chunk) == 1 and chunk[0].messages == 1:
                     _reject(sess, chunk[0], _code(sess, exc), failures)
                     continue
-                for p in chunk:                  # find the bad message(s)
+                # find the bad message(s); a run of messages is split back into them
+                for p in [piece for m in chunk for piece in m.pieces()]:
                     try:
                         sess.estimator.update(_join([p], width))
                         accepted += p.r

@@ -68,11 +68,12 @@ class Daemon:
         self.registry = Registry(config.prefix, config.owns, config.limits,
                                  history=config.history)
         self.snapshots = Snapshotter(self.registry, config) if config.snapshot else None
+        self.publisher = Publisher(self.registry, config)
         self.ingest = IngestWorker(self.registry, config.limits,
-                                   observe_pass=self._observe_ingest_pass)
+                                   observe_pass=self._observe_ingest_pass,
+                                   after_pass=self.publisher.publish_changed)
         self.queries = Queries(self.registry, config, status=self.status,
                                observe=self._observe_query)
-        self.publisher = Publisher(self.registry, config)
         self.metrics = Metrics(self.registry, self.publisher, config, status=self.status)
         self.zsession: zenoh.Session | None = None
         self.zenoh_id: str | None = None

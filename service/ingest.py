@@ -36,7 +36,7 @@ import zenoh
 from frisch import wire
 
 from . import logs
-from .batches import apply_group
+from .batches import apply_group, check_messages
 from .config import Limits
 from .registry import Registry
 from .sources import SourcePayload, source_samples
@@ -72,10 +72,12 @@ class IngestWorker:
     """
 
     def __init__(self, registry: Registry, limits: Limits,
-                 observe_pass: Callable[[float], None] | None = None) -> None:
+                 observe_pass: Callable[[float], None] | None = None,
+                 after_pass: Callable[[list[Session]], None] | None = None) -> None:
         self.registry = registry
         self.limits = limits
         self.observe_pass = observe_pass     # told each pass's seconds (latency histogram)
+        self.after_pass = after_pass         # told the sessions a pass updated (publications)
         self.queue: collections.deque = collections.deque()
         self._wake = threading.Event()   # set by stop()
         self._stop = threading.Event()
@@ -86,6 +88,7 @@ class IngestWorker:
         self.bytes_in = 0            # payload bytes taken from the channel
         self.bytes_out = 0           # payload bytes processed
         self.waits = 0               # passes that left samples waiting (back-pressure)
+        self.run_messages = 0        # messages decoded as runs (wire.parse_samples_run)
         self.max_pending_bytes = limits.max_pending_bytes
         self._subscriber: Any = None
         self._source: Any = None     # the samples subscriber's channel (zenoh Handler)
@@ -126,6 +129,7 @@ class IngestWorker:
         return {"ingest": {"pending_messages": self.pending(),
                            "pending_bytes": self.bytes_in - self.bytes_out,
                            "backpressure_waits": self.waits, "passes": self.passes,
+                           "run_messages": self.run_messages,
                            "busy_seconds": round(self.busy_seconds, 6),
                            "sources": self.registry.sources.status()}}
 
@@ -247,42 +251,47 @@ class IngestWorker:
 
     # ------------------------------------------------------------------ work
     def process(self, batch: list[tuple[str, bytes]]) -> None:
+        """One pass: ``batch`` grouped by key (order kept per key), then one update per session.
+
+        A key's messages that are one publisher's consecutive run in the
+        clients' exact layout are decoded together (:func:`frisch.wire.parse_samples_run`);
+        any other message is parsed on its own, as before.
+        """
         reg = self.registry
-        lim = self.limits
         lookup = reg.by_samples_key
-        count_error = reg.count_error
-        parse = wire.parse_samples
         groups: dict[Session, list[wire.Samples]] = {}
-        counters = reg.counters
-        counters["messages"] += len(batch)
+        reg.counters["messages"] += len(batch)
+        by_key: dict[str, list[bytes]] = {}
+        from_sources: list[SourcePayload] = []
+        source_type = SourcePayload
+        for key, payload in batch:
+            if type(payload) is source_type:
+                from_sources.append(payload)      # type: ignore[arg-type]
+                continue
+            same = by_key.get(key)
+            if same is None:
+                by_key[key] = [payload]
+            else:
+                same.append(payload)
         last_yield = time.perf_counter()
-        for i, (key, payload) in enumerate(batch):
-            if not i & 127:
-                now = time.perf_counter()
-                if now - last_yield > YIELD_EVERY:
-                    time.sleep(0)      # let a waiting query thread take the GIL
-                    last_yield = now
+        for key, payloads in by_key.items():
+            now = time.perf_counter()
+            if now - last_yield > YIELD_EVERY:
+                time.sleep(0)          # let a waiting query thread take the GIL
+                last_yield = now
             sess = lookup(key)
             if sess is None:
-                if type(payload) is SourcePayload:
-                    self._from_source(payload, groups)
-                else:
-                    self._unknown(key)
+                self._unknown(key, len(payloads))
                 continue
-            try:
-                if len(payload) > lim.max_payload_bytes:
-                    raise wire.WireError("too_large", f"payload of {len(payload)} bytes exceeds "
-                                                      f"max_payload_bytes={lim.max_payload_bytes}")
-                m = parse(payload, lim.max_rows_per_message, lim.max_width)
-            except wire.WireError as exc:
-                m = self._text(sess, payload, exc)
-                if m is None:
-                    continue
             group = groups.get(sess)
             if group is None:
-                groups[sess] = [m]
-            else:
-                group.append(m)
+                group = groups[sess] = []
+            self._parse(sess, payloads, group)
+        for payload in from_sources:
+            self._from_source(payload, groups)
+        counters = reg.counters
+        count_error = reg.count_error
+        updated: list[Session] = []
         for sess, msgs in groups.items():
             now = time.perf_counter()
             if now - last_yield > YIELD_EVERY:
@@ -290,10 +299,22 @@ class IngestWorker:
                 last_yield = now
             accepted, failures = apply_group(sess, msgs)
             counters["samples"] += accepted
+            if accepted:
+                updated.append(sess)
             for code, count, rows in failures:
                 count_error(code, count)
                 logs.log("bad_samples", "warn", limit_key=(sess.name, code), session=sess.name,
                          code=code, rows=rows, messages=count)
+        if updated and self.after_pass is not None:
+            self.after_pass(updated)
+
+    def _parse(self, sess: Session, payloads: list[bytes], group: list[wire.Samples]) -> None:
+        """``payloads`` of one session's key, checked into ``group`` (:func:`.check_messages`)."""
+        def bad(exc: wire.WireError) -> None:
+            self._bad(sess, exc)
+
+        self.run_messages += check_messages(payloads, sess.estimator.width, self.limits, group,
+                                            bad)
 
     def _bad(self, sess: Session, exc: wire.WireError) -> None:
         """A bad message for ``sess``: counted (session and daemon) and logged."""
@@ -301,21 +322,6 @@ class IngestWorker:
         self.registry.count_error(exc.code)
         logs.log("bad_samples", "warn", limit_key=(sess.name, exc.code),
                  session=sess.name, code=exc.code, message=exc.message)
-
-    def _text(self, sess: Session, payload: bytes, exc: wire.WireError) -> wire.Samples | None:
-        """A payload msgpack refused: JSON or CSV samples, or the msgpack error counted."""
-        fmt = (wire.text_format(payload, getattr(payload, "encoding", None))
-               if exc.code == "bad_payload" else None)          # too_large stays too_large
-        if fmt is not None:
-            lim = self.limits
-            try:
-                rows, pub, seq = wire.decode_text_samples(
-                    payload, fmt, max_rows=lim.max_rows_per_message, max_cols=lim.max_width)
-                return wire.Samples(rows, None, rows.shape[0], rows.shape[1], pub, seq)
-            except wire.WireError as exc1:
-                exc = exc1
-        self._bad(sess, exc)
-        return None
 
     def _from_source(self, payload: SourcePayload, groups: dict[Session, list[wire.Samples]]
                      ) -> None:
@@ -342,15 +348,17 @@ class IngestWorker:
                 continue
             groups.setdefault(sess, []).append(m)
 
-    def _unknown(self, key: str) -> None:
-        """Samples for a name with no session: an error if we own the name, else not ours."""
+    def _unknown(self, key: str, count: int = 1) -> None:
+        """``count`` samples messages for a name with no session.
+
+        Errors if we own the name; else not ours (and not counted as messages).
+        """
         reg = self.registry
         found = wire.split_channel_key(reg.prefix, key)
         name = found[0] if found else key
-        reg.counters["messages"] -= 1
         if found is None or not reg.owns(name):
+            reg.counters["messages"] -= count
             return
-        reg.counters["messages"] += 1
-        reg.count_error("unknown_session")
+        reg.count_error("unknown_session", count)
         logs.log("bad_samples", "warn", limit_key=(name, "unknown_session"),
                  session=name, code="unknown_session", message="no such session")

@@ -1,10 +1,20 @@
-"""Throttled estimate publications for monitors (one thread per daemon).
+"""Throttled estimate publications for monitors.
 
 A session is published when it changed since its last publication, at most every
 ``publish_interval`` seconds. A kind whose ``estimate()`` is slow is published
 less often, so that its solve takes at most ~10% of the time between its
-publications. A publication pass as a whole takes at most ``PUBLISH_SHARE`` of
-wall time. Each publication also goes into the session's history ring, and its
+publications. Publication passes run in two places, one at a time:
+
+* at the end of each ingest pass (:meth:`Publisher.publish_changed`, called by
+  the ingest worker with the sessions it updated), so new samples reach the
+  monitors within about one ingest pass, and the fresh reply is in the cache
+  before the next exact query asks;
+* in the publisher's own thread, ``LOOP_SPLIT`` times per ``publish_interval``,
+  for the sessions no ingest pass published (throttled at the time, or changed
+  by a reset or a restore). These passes take at most ``PUBLISH_SHARE`` of the
+  daemon's CPU time.
+
+Each publication also goes into the session's history ring, and its
 encoded bytes become the cached reply to ``@estimate`` queries. Changed sessions
 of a kind with a batched solve (``bbrf``) are solved a chunk at a time in one
 call first (:mod:`.prime`), so their publications are cache lookups.
@@ -22,6 +32,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Sequence
 
 import zenoh
 
@@ -34,7 +45,8 @@ from .registry import Registry
 from .replies import JSON, MSGPACK, estimate_body, without_stream
 from .session import Session
 
-PUBLISH_SHARE = 0.2   # at most this fraction of wall time goes to estimate publications
+PUBLISH_SHARE = 0.2   # at most this fraction of wall time goes to the loop's publications
+LOOP_SPLIT = 4        # the loop looks for due sessions LOOP_SPLIT times per publish_interval
 YIELD_EVERY = 0.0003  # seconds of publishing between GIL yields (query latency)
 
 
@@ -66,6 +78,8 @@ class Publisher:
         self.cycle = 0.0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._z: zenoh.Session | None = None              # set by start, cleared by stop
+        self._pass_lock = threading.Lock()                # one publication pass at a time
         self._json_gate: zenoh.Publisher | None = None       # <prefix>/**/@estimate/json
         self._json: dict[str, zenoh.Publisher] = {}         # session name -> its publisher
         self.json_publications = 0
@@ -75,6 +89,7 @@ class Publisher:
             return
         self._json_gate = z.declare_publisher(
             wire.channel_key(self.registry.prefix, "**", "estimate/json"))
+        self._z = z
         self._thread = threading.Thread(target=self._loop, args=(z,), name="frischd-publish",
                                         daemon=True)
         self._thread.start()
@@ -84,6 +99,8 @@ class Publisher:
         if self._thread is not None:
             self._thread.join(timeout=timeout)
             self._thread = None
+        with self._pass_lock:
+            self._z = None                      # publish_changed is a no-op from here
         self._close_json()
         if self._json_gate is not None:
             gate, self._json_gate = self._json_gate, None
@@ -138,44 +155,72 @@ class Publisher:
                      session=sess.name, code="internal", message=repr(exc))
         return 0.0
 
+    def publish_changed(self, sessions: Sequence[Session]) -> None:
+        """Publish those of ``sessions`` that are due, now (the ingest worker's pass end).
+
+        Due: changed since their last publication, and last published at least
+        ``publish_interval`` ago (and ``10 x`` their solve time). The samples
+        just applied reach the monitors without waiting for the publisher's
+        own period, and the same solve leaves the reply that exact queries
+        read (``sess.reply_cache``). A no-op until :meth:`start` and after
+        :meth:`stop`; one pass at a time with the publisher's own loop.
+        """
+        if self._z is None or not sessions:
+            return
+        with self._pass_lock:
+            z = self._z
+            if z is not None:
+                self._pass(z, sessions)
+
+    def _pass(self, z: zenoh.Session, sessions: Sequence[Session]) -> float:
+        """One publication pass over the due ones of ``sessions``; returns its CPU seconds."""
+        gate = self._json_gate
+        json_wanted = gate is not None and gate.matching_status.matching
+        if self._json and not json_wanted:
+            self._close_json()              # nobody listens
+        t0 = time.time()
+        c0 = time.thread_time()
+        interval = self.interval
+        due = [s for s in sessions if s.version != s.published_version
+               # at most every publish_interval; a kind whose estimate is expensive is
+               # published less often: its solve takes at most ~10% of the time between
+               # its publications
+               and t0 - s.last_publish >= max(interval, 10 * s.estimate_cost)]
+        if not due:
+            return time.thread_time() - c0
+        lag = 0.0
+        last_yield = time.perf_counter()
+        reg = self.registry
+        for chunk in pass_chunks(due):
+            if self._stop.is_set():
+                break
+            last_yield = _yield(last_yield)
+            if len(chunk) > 1:
+                try:
+                    prime(chunk)       # one batched solve; the puts below are lookups
+                except Exception as exc:
+                    reg.count_error("internal")
+                    logs.log("prime_failed", "error", code="internal", message=repr(exc))
+            for sess in chunk:
+                last_yield = _yield(last_yield)
+                lag = max(lag, self._publish(z, sess, t0, json_wanted))
+        self.lag = lag
+        self.cycle = time.time() - t0
+        return time.thread_time() - c0
+
     def _loop(self, z: zenoh.Session) -> None:
+        """Sessions that no ingest pass published (throttled, or changed another way)."""
         reg = self.registry
         interval = self.interval
-        wait = interval
+        wait = interval / LOOP_SPLIT
         stop = self._stop
         while not stop.wait(wait):
             sessions = reg.sessions()
-            gate = self._json_gate
-            json_wanted = gate is not None and gate.matching_status.matching
-            if self._json and (not json_wanted or len(self._json) > len(sessions)):
-                self._close_json()          # nobody listens (or sessions went away)
-            t0 = time.time()
-            c0 = time.thread_time()
-            due = [s for s in sessions if s.version != s.published_version
-                   # a kind whose estimate is expensive is published less often: its
-                   # solve takes at most ~10% of the time between its publications
-                   and t0 - s.last_publish >= 10 * s.estimate_cost]
-            lag = 0.0
-            last_yield = time.perf_counter()
-            for chunk in pass_chunks(due):
-                if stop.is_set():
-                    break
-                last_yield = _yield(last_yield)
-                if len(chunk) > 1:
-                    try:
-                        prime(chunk)       # one batched solve; the puts below are lookups
-                    except Exception as exc:
-                        reg.count_error("internal")
-                        logs.log("prime_failed", "error", code="internal", message=repr(exc))
-                for sess in chunk:
-                    last_yield = _yield(last_yield)
-                    lag = max(lag, self._publish(z, sess, t0, json_wanted))
-            self.lag = lag
-            self.cycle = time.time() - t0
-            cpu = time.thread_time() - c0
-            # budget: publication passes take at most PUBLISH_SHARE of the daemon's time.
+            with self._pass_lock:
+                if len(self._json) > len(sessions):
+                    self._close_json()          # sessions went away
+                cpu = self._pass(z, sessions)
+            # budget: this loop's passes take at most PUBLISH_SHARE of the daemon's time.
             # The pass's CPU time counts, not its wall time: under ingest a pass's wall
-            # time includes waiting for the GIL, and budgeting it stretched the
-            # publication period to ~0.5 s at 50k samples/s over 100 sessions.
-            wait = max(interval, cpu * (1 - PUBLISH_SHARE) / PUBLISH_SHARE)
-
+            # time includes waiting for the GIL.
+            wait = max(interval / LOOP_SPLIT, cpu * (1 - PUBLISH_SHARE) / PUBLISH_SHARE)

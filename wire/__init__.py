@@ -11,6 +11,7 @@ from ._formats import (
     reply_format,
     selector_arguments,
 )
+from ._runs import parse_samples_run
 from ._text import (
     MSGPACK_MAP_FIRST_BYTES,
     decode_csv_samples,
@@ -70,6 +71,7 @@ __all__ = [
     "encode_json",
     "encode_samples",
     "parse_samples",
+    "parse_samples_run",
     "reply_format",
     "selector_arguments",
     "sniff",

@@ -71,14 +71,19 @@ class Samples:
     """One checked samples message: ``r`` rows of ``c`` columns from ``pub`` at ``seq``.
 
     Exactly one of ``raw`` (the little-endian float64 bytes of the raw form)
-    and ``rows`` (a float64 array, from the ``rows`` form) is set.
+    and ``rows`` (a float64 array, from the ``rows`` form) is set. A run of
+    ``messages`` consecutive messages of ``step = r / messages`` rows each
+    (:func:`frisch.wire.parse_samples_run`) is one Samples; :meth:`pieces`
+    splits it back into its messages.
     """
 
-    __slots__ = ("rows", "raw", "r", "c", "pub", "seq")
+    __slots__ = ("rows", "raw", "r", "c", "pub", "seq", "messages", "step")
 
     def __init__(self, rows: np.ndarray | None, raw: bytes | None, r: int, c: int,
-                 pub: str | None, seq: int | None) -> None:
+                 pub: str | None, seq: int | None, messages: int = 1) -> None:
         self.rows, self.raw, self.r, self.c, self.pub, self.seq = rows, raw, r, c, pub, seq
+        self.messages = messages
+        self.step = r // messages if messages > 1 else r
 
     def array(self) -> np.ndarray:
         """The rows as an ``r x c`` float64 array (read-only for the raw form)."""
@@ -92,7 +97,28 @@ class Samples:
             return Samples(None, self.raw[8 * skip * self.c:], self.r - skip, self.c,
                            self.pub, self.seq)
         assert self.rows is not None
-        return Samples(self.rows[skip:], None, self.r - skip, self.c, self.pub, self.seq)
+        out = Samples(self.rows[skip:], None, self.r - skip, self.c, self.pub, self.seq)
+        if self.messages > 1:
+            out.messages, out.step = self.messages, self.step
+        return out
+
+    def pieces(self) -> list[Samples]:
+        """A run's messages, one Samples each; a single message is ``[self]``.
+
+        After :meth:`tail` the first piece is what is left of its message.
+        """
+        if self.messages == 1:
+            return [self]
+        step, c = self.step, self.c
+        rows = self.array()
+        seq = None if self.seq is None else self.seq + self.messages * step - self.r
+        out: list[Samples] = []
+        at, n = 0, self.r % step or step
+        while at < self.r:
+            out.append(Samples(rows[at:at + n], None, n, c, self.pub,
+                               None if seq is None else seq + at))
+            at, n = at + n, step
+        return out
 
 
 def encode_samples(rows: Any, *, pub: str | None = None, seq: int | None = None,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from frisch import estimators, wire
-from frisch.estimators.checks import assert_close
+from frisch.estimators.checks import assert_close, assert_same_state
 from frisch.service import Daemon, DaemonConfig
 from tests.e2e_support import running_daemon
 
@@ -73,3 +73,41 @@ def test_backpressure_bounds_the_queue_and_loses_nothing(tmp_path):
     assert status["ingest"]["pending_bytes"] == 0
     assert status["ingest"]["passes"] == 600              # one message per pass
     assert 1 <= status["ingest"]["backpressure_waits"] < 600
+
+
+def _stream_of_one_pass_cases(rows: np.ndarray) -> list[tuple[str, bytes]]:
+    """Runs, broken runs and everything that must fall back, for one session's key."""
+    out: list[tuple[str, bytes]] = []
+    seq = 0
+    for i in range(60):                        # 1-row run; seq widens at 128
+        out.append((KEY, wire.encode_samples(rows[i:i + 1], pub="p", seq=seq)))
+        seq += 1
+    out.append((KEY, wire.encode_samples(rows[60:62], pub="q", seq=0)))  # second publisher
+    for i in range(62, 200, 2):                # 2-row run, interleaved with replays below
+        out.append((KEY, wire.encode_samples(rows[i:i + 2], pub="p", seq=i - 2)))
+    out.append((KEY, wire.encode_samples(rows[100:104], pub="p", seq=98)))   # replay
+    bad = rows[200:202].copy()
+    bad[1, 2] = np.inf
+    out.append((KEY, wire.encode_samples(bad, pub="p", seq=198)))           # refused rows
+    out += [(KEY, wire.encode_samples(rows[i:i + 2], pub="p", seq=i - 2))
+            for i in range(202, 300, 2)]
+    out.append((KEY, wire.encode_samples(rows[300:302], pub="p", seq=400)))  # a gap of 102
+    out.append((KEY, b'{"rows": [[1, 2, 3]], "pub": "j", "seq": 0}'))        # JSON text
+    return out
+
+
+def test_a_pass_of_runs_equals_message_by_message_passes():
+    """One pass (runs decoded at once) leaves exactly the state of one pass per message."""
+    rows = _rows(302, 7)
+    batch = _stream_of_one_pass_cases(rows)
+    one, many = _daemon(), _daemon()
+    one.ingest.process(batch)
+    for item in batch:
+        many.ingest.process([item])
+    a, b = one.registry.get("g/x"), many.registry.get("g/x")
+    assert a.stream == b.stream and a.errors == b.errors
+    assert dict(a.publishers) == dict(b.publishers)
+    assert a.stream["messages"] == len(batch) and a.errors == {"non_finite": 1}
+    assert_same_state(a.estimator.state(), b.estimator.state())
+    assert one.registry.counters == many.registry.counters
+    assert one.ingest.run_messages >= 100 and many.ingest.run_messages == 0

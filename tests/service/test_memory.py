@@ -91,3 +91,26 @@ def test_history_counts_against_the_state_limits():
     assert len(b.history) >= 1                                      # b still keeps its newest
     reg.remove("a")
     assert reg.history_pool.used == b.history.nbytes
+
+
+def test_refused_messages_leave_no_cyclic_garbage():
+    """A refused message's error (its traceback holds the decoded message, here a 1 MiB
+    publisher id) is freed when handled, not kept in a reference cycle until the GC runs:
+    an interim version that yielded the errors from a generator kept 64 MiB per pass."""
+    import gc
+
+    from frisch import wire
+    from frisch.service import Daemon, DaemonConfig
+
+    d = Daemon(DaemonConfig(listen=[], id="gc-test"))
+    d.registry.add("x", "noisy-ar", {"n": 2})
+    payloads = [wire.encode_samples(np.array([[0.5]]), pub=f"{i:03d}" + "x" * 2**20, seq=0)
+                for i in range(16)]
+    gc.collect()
+    gc.disable()
+    try:
+        d.ingest.process([("frisch/x/@samples", p) for p in payloads])
+        assert gc.collect() == 0
+    finally:
+        gc.enable()
+    assert d.registry.get("x").errors == {"bad_payload": 16}
