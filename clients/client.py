@@ -198,17 +198,23 @@ class Client:
             time.sleep(delay)
             delay = min(delay * 2, 0.1)
 
-    def get(self, keyexpr: str, *, history: int = 0, max_age: float = 0.0
-            ) -> dict[str, dict[str, Any]]:
+    def get(self, keyexpr: str, *, history: int = 0, max_age: float = 0.0,
+            bundle: bool = False) -> dict[str, dict[str, Any]]:
         """``{name: {name, kind, estimate, [history]}}`` for every matching session.
 
         ``max_age > 0`` lets the daemon answer with an estimate built up to that
         many seconds ago (``?max_age=S``): much cheaper for a wildcard over many
-        busy sessions; each body's ``time`` says when it was built.
+        busy sessions; each body's ``time`` says when it was built. ``bundle``
+        asks each daemon for one reply carrying all its matching sessions
+        (``?bundle``; not with ``history``): the same bodies, far fewer replies.
         """
         params = ";".join(p for p in (f"history={history}" if history else "",
-                                      f"max_age={max_age:g}" if max_age else "") if p)
-        return _one_per_name(self.request(self._key(keyexpr, "estimate"), parameters=params))
+                                      f"max_age={max_age:g}" if max_age else "",
+                                      "bundle" if bundle else "") if p)
+        replies = self.request(self._key(keyexpr, "estimate"), parameters=params)
+        if bundle:
+            replies = [body for r in replies for body in r.get("estimates", {}).values()]
+        return _one_per_name(replies)
 
     def estimate(self, name: str) -> dict[str, Any]:
         """The estimate dict of one session."""

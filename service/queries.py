@@ -16,7 +16,6 @@ that can be called without a network, with any object that has ``key_expr``,
 from __future__ import annotations
 
 import json
-import math
 import time
 import traceback
 from collections.abc import Callable
@@ -29,6 +28,7 @@ from frisch import estimators, wire
 from . import logs
 from .config import DaemonConfig
 from .errors import DaemonError
+from .parameters import flag_param, float_param, int_param, items, param
 from .registry import Registry
 from .replies import (
     JSON,
@@ -37,6 +37,7 @@ from .replies import (
     describe,
     encode_body,
     estimate_body,
+    estimate_bundle,
     estimate_payload,
     session_config,
 )
@@ -114,6 +115,14 @@ class Queries:
                 history = int_param(params, "history", 0)
                 max_age = float_param(params, "max_age", 0.0, MAX_AGE_LIMIT)
                 fmt = wire.reply_format(params)
+                if flag_param(params, "bundle"):
+                    if history:
+                        raise DaemonError("bad_parameter", "bundle does not take history")
+                    matched = reg.matching(key, "estimate")
+                    if matched:        # one reply for all, on the query's own key expression
+                        payload, enc = estimate_bundle(matched, self.daemon_id, max_age, fmt)
+                        query.reply(query.key_expr, payload, encoding=enc)
+                    return
                 for sess in reg.matching(key, "estimate"):
                     if history:
                         payload, enc = encode_body(
@@ -287,7 +296,7 @@ class Queries:
         parameter overrides the same field or config key of the payload.
         """
         req = self._payload(query)
-        args = wire.selector_arguments(_items(query.parameters))
+        args = wire.selector_arguments(items(query.parameters))
         if not args:
             return req
         req = dict(req)
@@ -330,58 +339,3 @@ class Queries:
         if obj.get("v", wire.VERSION) != wire.VERSION:
             raise DaemonError("bad_version", f"unsupported schema version {obj.get('v')!r}")
         return obj
-
-
-# ------------------------------------------------------------ query parameters
-def param(params: Any, name: str) -> Any:
-    """A query parameter's raw value, or None when it is absent or empty."""
-    try:
-        value = params.get(name)
-    except Exception:
-        return None
-    return None if value in (None, "") else value
-
-
-def float_param(params: Any, name: str, default: float, limit: float) -> float:
-    """A number of seconds in ``[0, limit]``; DaemonError ``bad_parameter`` otherwise.
-
-    >>> float_param({"max_age": "2.5"}, "max_age", 0.0, 60.0)
-    2.5
-    >>> float_param({}, "max_age", 0.0, 60.0)
-    0.0
-    """
-    value = param(params, name)
-    if value is None:
-        return default
-    try:
-        x = float(value)
-    except ValueError:
-        x = math.nan
-    if not 0.0 <= x <= limit:
-        raise DaemonError("bad_parameter",
-                          f"{name} must be a number of seconds in [0, {limit:g}], got {value!r}")
-    return x
-
-
-def int_param(params: Any, name: str, default: int) -> int:
-    """A non-negative integer; ``bad_parameter`` otherwise (``-1``, ``1.5``, ``abc``).
-
-    >>> int_param({"history": "5"}, "history", 0), int_param({}, "history", 0)
-    (5, 0)
-    """
-    value = param(params, name)
-    if value is None:
-        return default
-    text = str(value).strip()
-    if not (text.isascii() and text.isdigit()):
-        raise DaemonError("bad_parameter",
-                          f"{name} must be a non-negative integer, got {value!r}")
-    return int(text)
-
-
-def _items(params: Any) -> dict[str, str]:
-    """Selector parameters as a plain dict (zenoh ``Parameters`` or a mapping)."""
-    try:
-        return dict(params.items()) if hasattr(params, "items") else dict(params)
-    except Exception:
-        return {}

@@ -9,6 +9,7 @@ query.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import zenoh
@@ -70,6 +71,29 @@ def estimate_payload(sess: Session, daemon_id: str, max_age: float = 0.0) -> zen
     payload = zenoh.ZBytes(wire.encode(estimate_body(sess, daemon_id)))
     sess.reply_cache = (tag, payload, time.monotonic())
     return payload
+
+
+def estimate_bundle(sessions: Sequence[Session], daemon_id: str, max_age: float = 0.0,
+                    fmt: str = "msgpack") -> tuple[bytes, zenoh.Encoding]:
+    """One reply carrying the estimate replies of ``sessions`` (``?bundle``).
+
+    ``{count, v, daemon, estimates: {name: <the session's @estimate reply body>}}``
+    (``count`` first, so a client can read it without decoding the bodies).
+    In msgpack the bodies are the cached reply bytes spliced in as they are
+    (no decode, no re-encode), so a bundle of 1 000 quiet sessions costs one
+    ``reply`` instead of 1 000 (each of which gives the GIL back and waits to
+    take it again while ingest runs).
+    """
+    if fmt == "json":
+        return wire.encode_json({
+            "count": len(sessions), "v": wire.VERSION, "daemon": daemon_id,
+            "estimates": {s.name: wire.decode(estimate_payload(s, daemon_id, max_age).to_bytes())
+                          for s in sessions}}), JSON
+    enc = wire.encode
+    bodies = [(s.name, estimate_payload(s, daemon_id, max_age).to_bytes()) for s in sessions]
+    return wire.encode_map([("count", enc(len(sessions))), ("v", enc(wire.VERSION)),
+                            ("daemon", enc(daemon_id)),
+                            ("estimates", wire.encode_map(bodies))]), MSGPACK
 
 
 def session_config(sess: Session) -> dict[str, Any]:

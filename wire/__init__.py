@@ -21,7 +21,15 @@ from ._text import (
     sniff,
     text_format,
 )
-from .codec import VERSION, WireError, decode, decode_error, encode, encode_error
+from .codec import (
+    VERSION,
+    WireError,
+    decode,
+    decode_error,
+    encode,
+    encode_error,
+    encode_map,
+)
 from .keys import (
     CHANNELS,
     DEFAULT_PREFIX,
@@ -69,6 +77,7 @@ __all__ = [
     "encode",
     "encode_error",
     "encode_json",
+    "encode_map",
     "encode_samples",
     "parse_samples",
     "parse_samples_run",

@@ -63,6 +63,22 @@ def encode(obj: Any) -> bytes:
     return msgpack.packb(obj, default=_default, use_bin_type=True)
 
 
+def encode_map(items: list[tuple[Any, bytes]]) -> bytes:
+    """A msgpack map from keys and values that are already encoded (spliced, not re-encoded).
+
+    >>> decode(encode_map([("a", encode([1, 2])), ("b", encode({"c": 3}))]))
+    {'a': [1, 2], 'b': {'c': 3}}
+    """
+    parts = [_HEADERS.pack_map_header(len(items))]
+    for key, value in items:
+        parts.append(encode(key))
+        parts.append(value)
+    return b"".join(parts)
+
+
+_HEADERS = msgpack.Packer(use_bin_type=True)
+
+
 def decode(payload: bytes | bytearray | memoryview, *, max_size: int | None = None) -> Any:
     if max_size is not None and len(payload) > max_size:
         raise WireError("too_large", f"payload of {len(payload)} bytes exceeds {max_size}")

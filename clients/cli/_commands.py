@@ -69,7 +69,8 @@ def cmd_config(args: argparse.Namespace) -> int:
 
 def cmd_get(args: argparse.Namespace) -> int:
     with client_from(args) as c:
-        got = c.get(args.keyexpr, history=args.history, max_age=args.max_age)
+        got = c.get(args.keyexpr, history=args.history, max_age=args.max_age,
+                    bundle=args.bundle)
     if args.json:
         out = []
         for name in sorted(got):

@@ -74,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--max-age", type=float, default=0.0, metavar="SECONDS",
                    help="accept estimates built up to SECONDS ago (cheap wildcards over busy "
                         "sessions; default 0: exact)")
+    s.add_argument("--bundle", action="store_true",
+                   help="one reply per daemon carrying every matching session (?bundle)")
     s.add_argument("-v", "--verbose", action="store_true", help="every key of a single estimate")
     s.set_defaults(func=cmd_get)
 

@@ -84,6 +84,9 @@ def add_arguments(s: argparse.ArgumentParser) -> None:
                    help="query one session, or every session of the run by wildcard (one)")
     s.add_argument("--query-max-age", type=float, default=0.0, metavar="SECONDS",
                    help="queries accept estimates built up to SECONDS ago (?max_age=; 0: exact)")
+    s.add_argument("--query-bundle", action="store_true",
+                   help="ask for one reply carrying every matching session (?bundle) instead "
+                        "of one reply per session")
     s.add_argument("--watchers", type=int, default=1,
                    help="subscribers to the estimate publications (1; 0: no update latency)")
     s.add_argument("--baseline", action="store_true",

@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import msgpack
 import zenoh
 
 from ._latency import LatencyHistogram, queries_due, run_schedule
@@ -28,14 +29,34 @@ from ._workers import open_session, worker_reporting
 WARMUP_QUERIES = 5
 
 
-def _one(querier: Any, parameters: str = "") -> tuple[int, int]:
+def _one(querier: Any, parameters: str = "", bundle: bool = False) -> tuple[int, int]:
+    """One query -> (sessions answered, error replies); a bundle counts its ``count``."""
     ok = err = 0
     for reply in querier.get(parameters=parameters) if parameters else querier.get():
-        if reply.ok is not None:
-            ok += 1
-        else:
+        if reply.ok is None:
             err += 1
+        elif bundle:
+            ok += bundle_count(reply.ok.payload.to_bytes())
+        else:
+            ok += 1
     return ok, err
+
+
+def bundle_count(payload: bytes) -> int:
+    """The ``count`` of a ``?bundle`` reply, read from its head (the bodies are not decoded).
+
+    >>> from frisch import wire
+    >>> bundle_count(wire.encode_map([("count", wire.encode(3)), ("estimates", b"\\x80")]))
+    3
+    """
+    unpacker = msgpack.Unpacker(raw=False)
+    unpacker.feed(payload[:64])
+    for _ in range(unpacker.read_map_header()):
+        key = unpacker.unpack()
+        if key == "count":
+            return int(unpacker.unpack())
+        unpacker.skip()
+    return 0
 
 
 def query_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: int = 0) -> None:
@@ -48,7 +69,8 @@ def query_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: int 
         while not querier.matching_status.matching and time.monotonic() < wait_until:
             time.sleep(0.01)
         params = str(spec.get("parameters", ""))     # e.g. "max_age=0.5"
-        warm = [_one(querier, params) for _ in range(WARMUP_QUERIES)]
+        bundle = bool(spec.get("bundle"))
+        warm = [_one(querier, params, bundle) for _ in range(WARMUP_QUERIES)]
         conn.send(("ready", {"warmup_replies": [w[0] for w in warm]}))
         if not conn.poll(float(spec.get("go_timeout", 120.0))):
             raise TimeoutError("no go from the load generator")
@@ -75,7 +97,7 @@ def query_main(conn: Any, spec: dict[str, Any], progress: Any = None, slot: int 
         while now < t0:
             time.sleep(min(t0 - now, 0.01))
             now = time.monotonic()
-        n = run_schedule(lambda: _one(querier, params), rate=rate, t0=t0, deadline=deadline,
+        n = run_schedule(lambda: _one(querier, params, bundle), rate=rate, t0=t0, deadline=deadline,
                          max_queries=max_queries, clock=time.monotonic, sleep=time.sleep,
                          latency=latency, service=service, on_result=on_result)
         conn.send(("done", {"queries": n, "incomplete": counts["incomplete"],

@@ -126,6 +126,7 @@ class LoadGen:
             "sessions": a.sessions, "rows": a.rows, "rate": a.rate, "duration": a.duration,
             "publishers": a.publishers, "query_rate": a.query_rate,
             "query_target": a.query_target, "query_max_age": a.query_max_age,
+            "query_bundle": bool(a.query_bundle),
             "watchers": a.watchers,
             "spawn_daemon": bool(a.spawn_daemon), "create_only": bool(a.create_only),
             "name_prefix": self.name_prefix, "cpu_count": os.cpu_count(),
@@ -220,7 +221,10 @@ class LoadGen:
             "key": wire.channel_key(a.prefix, target, "estimate"),
             "expected": 1 if a.query_target == "one" else len(self.names),
             "rate": a.query_rate, "timeout": a.timeout,
-            "parameters": f"max_age={a.query_max_age:g}" if a.query_max_age else ""}
+            "bundle": bool(a.query_bundle),
+            "parameters": ";".join(p for p in ("bundle" if a.query_bundle else "",
+                                               f"max_age={a.query_max_age:g}"
+                                               if a.query_max_age else "") if p)}
 
     def _capture_replies(self) -> list[tuple[str, bytes]]:
         """The daemon's replies to the run's query, as bytes, for the raw queryable."""
@@ -228,7 +232,8 @@ class LoadGen:
         spec = self._query_spec(self.endpoint)
         assert spec is not None
         out: list[tuple[str, bytes]] = []
-        for reply in self.client.z.get(spec["key"], timeout=max(self.a.timeout, 10.0)):
+        selector = f"{spec['key']}?{spec['parameters']}" if spec["parameters"] else spec["key"]
+        for reply in self.client.z.get(selector, timeout=max(self.a.timeout, 10.0)):
             if reply.ok is not None:
                 out.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
         return out

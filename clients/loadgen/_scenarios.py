@@ -175,13 +175,21 @@ _WILD = _flags(sessions=1000, rows=10, rate=2000.0, query_target="all", query_ra
 _add(Scenario(
     "wildcard-busy",
     "wildcard get over 1000 sessions that all change twice a second (10-row messages at "
-    "2000 msg/s), 20 queries/s; exact, and with max_age=0.5",
+    "2000 msg/s), 20 queries/s; exact, and with max_age=0.5; one reply per session, and "
+    "one bundle reply (?bundle)",
     _WILD,
     (_p99(20.0, "exact", "exact: query p99 ms"), _complete("exact"), _query_info("exact"),
      _p99(10.0, "max_age=0.5", "max_age=0.5: query p99 ms"), _complete("max_age=0.5"),
-     _query_info("max_age=0.5")),
-    variants=(("exact", {}), ("max_age=0.5", {"query_max_age": 0.5})),
-    issue_target="exact p99 <= 20 ms; with max_age=0.5 p99 <= 10 ms"))
+     _query_info("max_age=0.5"),
+     _p99(20.0, "exact, bundle", "exact, bundle: query p99 ms"), _complete("exact, bundle"),
+     _query_info("exact, bundle"),
+     _p99(10.0, "max_age=0.5, bundle", "max_age=0.5, bundle: query p99 ms"),
+     _complete("max_age=0.5, bundle"), _query_info("max_age=0.5, bundle")),
+    variants=(("exact", {}), ("max_age=0.5", {"query_max_age": 0.5}),
+              ("exact, bundle", {"query_bundle": True}),
+              ("max_age=0.5, bundle", {"query_max_age": 0.5, "query_bundle": True})),
+    issue_target="exact p99 <= 20 ms; with max_age=0.5 p99 <= 10 ms (per-session replies; "
+                 "the bundle variants ask for one reply carrying all 1000, ?bundle)"))
 
 _add(Scenario(
     "wildcard-idle",

@@ -66,7 +66,8 @@ def test_run_scenario_runs_each_variant_and_checks_each_target() -> None:
         return _fake_result(ns)
 
     sr = run_scenario(_args("--scenario", "wildcard-busy", "--duration", "3"), parse_set, run)
-    assert [ns.query_max_age for ns in seen] == [0.0, 0.5]
+    assert [(ns.query_max_age, ns.query_bundle) for ns in seen] == [
+        (0.0, False), (0.5, False), (0.0, True), (0.5, True)]
     assert all(ns.duration == 3.0 and ns.sessions == 1000 and ns.query_target == "all"
                for ns in seen)
     res = scenario_result(sr)

@@ -302,3 +302,19 @@ def test_daemon_shuts_down_cleanly(tmp_path, sig):
             d.kill()
     log = (tmp_path / "log").read_text()
     assert "event=daemon_stopped" in log
+
+
+def test_bundle_over_the_network(three):
+    """One reply per daemon over real zenoh, with the same estimates as one per session."""
+    _, c = three
+    assert c.feed("plant-a/line-2", _rows(200, 3), batch=50) == 200
+    per = c.get("plant-a/**")
+    one = c.get("plant-a/**", bundle=True)
+    assert set(one) == set(per) == {"plant-a/line-1", "plant-a/line-2"}
+    for name in per:
+        assert one[name]["estimate"] == per[name]["estimate"]
+    raw = c.request("frisch/plant-a/**/@estimate", parameters="bundle")
+    assert len(raw) == 1 and raw[0]["count"] == 2
+    with pytest.raises(FrischError) as err:
+        c.get("plant-a/**", bundle=True, history=3)
+    assert err.value.code == "bad_parameter"

@@ -129,3 +129,47 @@ def test_bad_max_age_is_a_clear_error():
         assert q.replies == []
         assert [e["code"] for e in q.errors] == ["bad_parameter"], bad
         assert "max_age" in q.errors[0]["message"]
+
+
+def test_bundle_is_one_reply_with_the_same_bodies():
+    d = _daemon()
+    for i, name in enumerate(NAMES):
+        _feed(d, name, 40 + i, 0)
+    per = _Query("frisch/plant/**/@estimate")
+    d.queries.on_estimate(per)
+    assert len(per.replies) == 3
+    for params in ("bundle=", "bundle=true", "bundle=1;max_age=60"):
+        q = _Query("frisch/plant/**/@estimate", params)
+        d.queries.on_estimate(q)
+        assert q.errors == [] and len(q.replies) == 1, params
+        key, body = q.replies[0]
+        assert key == "frisch/plant/**/@estimate"          # the query's own key expression
+        assert (body["count"], body["v"], body["daemon"]) == (3, 1, "query-test")
+        assert body["estimates"] == {b["name"]: b for _, b in per.replies}
+    off = _Query("frisch/plant/**/@estimate", "bundle=false")
+    d.queries.on_estimate(off)
+    assert len(off.replies) == 3
+    none = _Query("frisch/nobody/**/@estimate", "bundle=")
+    d.queries.on_estimate(none)
+    assert none.replies == [] and none.errors == []        # nothing matches: no reply at all
+    for bad in ("bundle=maybe", "bundle=;history=2"):
+        q = _Query("frisch/plant/**/@estimate", bad)
+        d.queries.on_estimate(q)
+        assert q.replies == [] and [e["code"] for e in q.errors] == ["bad_parameter"], bad
+
+
+def test_bundle_head_is_readable_without_the_bodies():
+    """``count`` comes first, so a client reads it from the first bytes (a long daemon id
+    comes after it)."""
+    import msgpack
+
+    from frisch.service.replies import estimate_bundle
+
+    d = _daemon()
+    sessions = d.registry.matching("frisch/**/@estimate", "estimate")
+    payload, _enc = estimate_bundle(sessions, "a-daemon-id-" + "x" * 200)
+    head = msgpack.Unpacker(raw=False)
+    head.feed(payload[:16])
+    assert head.read_map_header() == 4 and head.unpack() == "count"
+    assert head.unpack() == len(NAMES)
+    assert wire.decode(payload)["daemon"] == "a-daemon-id-" + "x" * 200
