@@ -21,6 +21,7 @@ the order in which they start and stop.
 
 from __future__ import annotations
 
+import gc
 import os
 import socket
 import sys
@@ -52,6 +53,7 @@ def _zenoh_version() -> str:
 
 
 ZENOH_VERSION = _zenoh_version()
+GC_YOUNG = 20_000      # allocations between young-generation collections (CPython: 700)
 
 
 class Daemon:
@@ -109,6 +111,15 @@ class Daemon:
                 self.snapshots.unlock()
                 self._stopped = True
                 raise
+        # What exists now (modules of numpy, scipy, zenoh; restored sessions) lives as
+        # long as the daemon: moved out of the cyclic GC's scans. Its full collections
+        # scanned them all and paused every thread for up to 38 ms, several times a
+        # second under ingest (the queries' p99). And a pass allocates ~10^4 short-lived
+        # tuples and lists: a young-generation collection every GC_YOUNG allocations,
+        # not CPython's 700, makes the older generations' scans 30x rarer.
+        gc.collect()
+        gc.freeze()
+        gc.set_threshold(GC_YOUNG, *gc.get_threshold()[1:])
         try:
             # 2. the zenoh session
             z = self.zsession = zenoh.open(cfg.zenoh_config())

@@ -70,6 +70,11 @@ def test_status_and_prometheus_endpoint(tmp_path) -> None:
                                 snapshot=str(tmp_path / "m.snapshot"), snapshot_interval=0,
                                 publish_interval=0.02)).start()
         stack.callback(d.stop)
+        import gc
+
+        from frisch.service.daemon import GC_YOUNG
+        # what existed at start is out of the GC's scans; young collections are rarer
+        assert gc.get_freeze_count() > 1000 and gc.get_threshold()[0] == GC_YOUNG
         c = connect_client(ep)
         stack.callback(c.close)
         c.create("m/a", KIND, n=2)
