@@ -90,31 +90,35 @@ class IngestWorker:
         self.waits = 0               # passes that left samples waiting (back-pressure)
         self.run_messages = 0        # messages decoded as runs (wire.parse_samples_run)
         self.max_pending_bytes = limits.max_pending_bytes
-        self._subscriber: Any = None
-        self._source: Any = None     # the samples subscriber's channel (zenoh Handler)
+        self._subscribers: list[Any] = []
+        self._sources: list[Any] = []   # the samples subscribers' channels (zenoh Handlers)
         self._carry: tuple[str, bytes] | None = None   # pulled, kept for the next pass
 
     def start(self, z: zenoh.Session) -> None:
-        """Subscribe to ``<prefix>/**/@samples`` on ``z`` and start the worker thread.
+        """Subscribe to the samples of the names this daemon owns and start the thread.
 
-        Samples go into a bounded channel in Rust (no GIL per sample); the
-        worker pulls it in bulk.
+        One subscriber per ``owns`` pattern (``<prefix>/<pattern>/@samples``;
+        ``<prefix>/**/@samples`` for the default ``**``), so a shard never
+        receives the samples of another shard's names
+        (:meth:`Registry.samples_keys`). Samples go into a bounded channel in
+        Rust (no GIL per sample); the worker pulls them in bulk.
         """
-        self._subscriber = z.declare_subscriber(
-            wire.channel_key(self.registry.prefix, "**", "samples"),
-            zenoh.handlers.FifoChannel(self.limits.max_channel_messages))
-        self._source = self._subscriber.handler
+        for key in self.registry.samples_keys():
+            sub = z.declare_subscriber(
+                key, zenoh.handlers.FifoChannel(self.limits.max_channel_messages))
+            self._subscribers.append(sub)
+            self._sources.append(sub.handler)
         self.registry.sources.start(z)
         self._thread.start()
 
     def stop(self, timeout: float = 5.0) -> None:
         """No new samples, then apply what is queued (so a final snapshot holds every row)."""
-        if self._subscriber is not None:
+        subs, self._subscribers = self._subscribers, []
+        for sub in subs:
             try:
-                self._subscriber.undeclare()
+                sub.undeclare()
             except Exception:
                 pass
-            self._subscriber = None
         self.registry.sources.stop()
         self._stop.set()
         self._wake.set()
@@ -141,7 +145,8 @@ class IngestWorker:
         is carried to the next pass and counted in ``waits``. Returns True when
         a bound was hit (more is waiting).
         """
-        src = self._source
+        sources = self._sources
+        at = 0                     # the source being drained; the next when it is empty
         q = self.queue
         map_first = _MAP_FIRST
         room = MAX_DRAIN - len(q)
@@ -158,15 +163,16 @@ class IngestWorker:
                     time.sleep(0)        # let a waiting query thread take the GIL
                     last_yield = now
             if item is None:
-                if src is None:
+                if at >= len(sources):
                     break
                 try:
-                    sample = src.try_recv()
+                    sample = sources[at].try_recv()
                 except Exception:                 # undeclared and drained: closed
-                    self._source = src = None
-                    break
+                    del sources[at]
+                    continue
                 if sample is None:
-                    break
+                    at += 1
+                    continue
                 data = sample.payload.to_bytes()
                 if data and data[0] in map_first:    # msgpack: the encoding is never read
                     item = (str(sample.key_expr), data)

@@ -63,6 +63,7 @@ class Registry:
         self.counters: dict[str, Any] = dict.fromkeys(COUNTERS, 0)
         self.error_codes: dict[str, int] = {}
         self._owns = [zenoh.KeyExpr(f"{prefix}/{o}") for o in owns]
+        self._owns_patterns = list(owns)
         self._sessions: dict[str, Session] = {}
         self._by_samples_key: dict[str, Session] = {}
         self._lock = threading.RLock()
@@ -115,6 +116,23 @@ class Registry:
     def by_samples_key(self, key: str) -> Session | None:
         """The session whose ``<prefix>/<name>/@samples`` is exactly ``key`` (ingest)."""
         return self._by_samples_key.get(key)
+
+    def samples_keys(self) -> list[str]:
+        """The key expressions the samples subscribers take: one per ``owns`` pattern.
+
+        When two patterns intersect, a sample could match both subscribers and
+        arrive twice, so then one wildcard over everything is used (the
+        names not owned are dropped, as before).
+
+        >>> Registry("frisch", ["plant-a/**", "plant-b/**"], Limits()).samples_keys()
+        ['frisch/plant-a/**/@samples', 'frisch/plant-b/**/@samples']
+        >>> Registry("frisch", ["plant/**", "plant/a"], Limits()).samples_keys()
+        ['frisch/**/@samples']
+        """
+        owns = self._owns
+        if any(a.intersects(b) for i, a in enumerate(owns) for b in owns[i + 1:]):
+            return [wire.channel_key(self.prefix, "**", "samples")]
+        return [wire.channel_key(self.prefix, o, "samples") for o in self._owns_patterns]
 
     def owns(self, name: str) -> bool:
         """Whether this daemon is responsible for the session name (``owns`` config)."""

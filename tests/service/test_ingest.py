@@ -111,3 +111,40 @@ def test_a_pass_of_runs_equals_message_by_message_passes():
     assert_same_state(a.estimator.state(), b.estimator.state())
     assert one.registry.counters == many.registry.counters
     assert one.ingest.run_messages >= 100 and many.ingest.run_messages == 0
+
+
+def test_a_shard_subscribes_only_to_the_names_it_owns():
+    """owns = plant-a/** and plant-b/line-1: two samples subscribers, and a sample for
+    another shard's name never reaches this daemon (it used to be pulled and dropped)."""
+    import time
+
+    from tests.e2e_support import connect_client, endpoint, free_port
+
+    ep = endpoint(free_port())
+    d = Daemon(DaemonConfig(listen=[ep], id="shard-test", owns=["plant-a/**", "plant-b/line-1"],
+                            publish_interval=0)).start()
+    try:
+        assert d.registry.samples_keys() == ["frisch/plant-a/**/@samples",
+                                             "frisch/plant-b/line-1/@samples"]
+        c = connect_client(ep)
+        try:
+            c.create("plant-a/x", "bbrf", n=3, m=20)
+            c.create("plant-b/line-1", "bbrf", n=3, m=20)
+            foreign = wire.encode_samples(np.ones((5, 3)), pub="f", seq=0)
+            for _ in range(20):
+                c.z.put(wire.channel_key("frisch", "plant-b/line-2", "samples"), foreign)
+            c.feed("plant-a/x", _rows(40, 3), batch=20)
+            c.feed("plant-b/line-1", _rows(30, 4), batch=30)
+            deadline = time.monotonic() + 10
+            while (c.stats("plant-b/line-1")["plant-b/line-1"]["samples"] < 30
+                   or c.stats("plant-a/x")["plant-a/x"]["samples"] < 40):
+                assert time.monotonic() < deadline
+                time.sleep(0.02)
+            own = sum(len(wire.encode_samples(np.ones((r, 3)), pub=c.pub_id, seq=s))
+                      for r, s in ((20, 0), (20, 20), (30, 0)))
+            assert d.ingest.bytes_in == own                        # none of the 20 foreign
+            assert d.registry.counters["messages"] == 3
+        finally:
+            c.close()
+    finally:
+        d.stop()
