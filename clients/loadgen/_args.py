@@ -89,8 +89,10 @@ def add_arguments(s: argparse.ArgumentParser) -> None:
                         "of one reply per session")
     s.add_argument("--watchers", type=int, default=1,
                    help="subscribers to the estimate publications (1; 0: no update latency)")
-    s.add_argument("--baseline", action="store_true",
-                   help="also run the same publishers against a count-only zenoh subscriber")
+    s.add_argument("--baseline", action=argparse.BooleanOptionalAction, default=False,
+                   help="also run the same publishers against a count-only zenoh subscriber "
+                        "(--no-baseline: not even when the --scenario preset asks for it, "
+                        "e.g. for a 10-minute soak)")
     s.add_argument("--spawn-daemon", action="store_true",
                    help="start a frischd on a free loopback port for this run (and stop it)")
     s.add_argument("--publish-interval", type=float, default=None, metavar="SECONDS",

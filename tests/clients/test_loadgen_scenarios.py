@@ -109,3 +109,12 @@ def test_held_figures_use_the_steady_window() -> None:
     assert h["held_fraction"] == pytest.approx(0.9)
     assert h["held_backpressure_waits"] == 18
     assert held_figures(readings[:1], 0.0, 10.0, 1000.0)["held_fraction"] is None
+
+
+def test_no_baseline_overrides_a_preset_that_asks_for_one() -> None:
+    """A 10-minute soak of ``monitoring`` without its raw-zenoh rerun of the same length."""
+    sc = SCENARIOS["monitoring"]
+    assert preset_namespace(_args("--scenario", "monitoring"), sc, {}).baseline is True
+    ns = preset_namespace(_args("--scenario", "monitoring", "--no-baseline", "--duration", "600"),
+                          sc, {})
+    assert ns.baseline is False and ns.duration == 600.0 and ns.sessions == 200
