@@ -138,9 +138,11 @@ class IngestWorker:
                            "sources": self.registry.sources.status()}}
 
     def _pull(self) -> bool:
-        """Move samples from zenoh's channel into the queue, within one pass's bounds.
+        """Move samples from zenoh's channels into the queue, within one pass's bounds.
 
-        A pass takes at most ``MAX_DRAIN`` messages and ``max_pending_bytes``
+        The channels (one per ``owns`` pattern) are drained in turn, each pass
+        starting with the next one, so a busy one cannot starve another. A pass
+        takes at most ``MAX_DRAIN`` messages and ``max_pending_bytes``
         of payload (always at least one message). A sample pulled past a bound
         is carried to the next pass and counted in ``waits``. Returns True when
         a bound was hit (more is waiting).
@@ -190,6 +192,8 @@ class IngestWorker:
             taken += size
             room -= 1
             item = None
+        if len(sources) > 1:
+            sources.append(sources.pop(0))   # the next pass starts with another: none starves
         self.bytes_in += taken
         if self.registry.sources.channels:
             # every pass takes some source messages, even when @samples filled it
