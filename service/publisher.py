@@ -40,10 +40,10 @@ from frisch import wire
 
 from . import logs
 from .config import DaemonConfig
-from .prime import pass_chunks, prime
+from .prime import batched, pass_chunks, prime
 from .registry import Registry
 from .replies import JSON, MSGPACK, estimate_body, without_stream
-from .session import Session
+from .session import SLOW_ESTIMATE, Session
 
 PUBLISH_SHARE = 0.2   # at most this fraction of wall time goes to the loop's publications
 LOOP_SPLIT = 4        # the loop looks for due sessions LOOP_SPLIT times per publish_interval
@@ -159,7 +159,10 @@ class Publisher:
         """Publish those of ``sessions`` that are due, now (the ingest worker's pass end).
 
         Due: changed since their last publication, and last published at least
-        ``publish_interval`` ago (and ``10 x`` their solve time). The samples
+        ``publish_interval`` ago (and ``10 x`` their solve time). Only sessions
+        whose estimate is known to be cheap (timed under ``SLOW_ESTIMATE``, or of
+        a kind with a batched solve) are published here; the others wait for
+        the publisher's own thread, so that no slow solve stalls ingest. The samples
         just applied reach the monitors without waiting for the publisher's
         own period, and the same solve leaves the reply that exact queries
         read (``sess.reply_cache``). A no-op until :meth:`start` and after
@@ -167,10 +170,17 @@ class Publisher:
         """
         if self._z is None or not sessions:
             return
+        # only estimates known to be cheap: a slow solve (up to its 1 s budget) or one
+        # not yet timed of a kind without a batched solve would stall ingest for all
+        # sessions; the publisher's own thread publishes those
+        cheap = [s for s in sessions if s.estimate_cost < SLOW_ESTIMATE
+                 and (s.estimate_cost > 0.0 or batched(type(s.estimator)))]
+        if not cheap:
+            return
         with self._pass_lock:
             z = self._z
             if z is not None:
-                self._pass(z, sessions)
+                self._pass(z, cheap)
 
     def _pass(self, z: zenoh.Session, sessions: Sequence[Session]) -> float:
         """One publication pass over the due ones of ``sessions``; returns its CPU seconds."""

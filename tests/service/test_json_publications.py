@@ -65,3 +65,30 @@ def test_json_publications_only_while_a_subscriber_matches():
             assert d.publisher.json_publications == n
     finally:
         d.stop()
+
+
+def test_an_ingest_pass_publishes_cheap_sessions_and_leaves_slow_ones_to_the_thread():
+    """The pass publishes what it updated, but never solves a slow estimate (or one of a
+    kind not yet timed and without a batched solve) itself: that would stall ingest for
+    every session. The publisher's own thread publishes those."""
+    d = Daemon(DaemonConfig(id="pub-pass", listen=[endpoint(free_port())],
+                            publish_interval=5.0)).start()     # its loop: first pass at 1.25 s
+    try:
+        rls_cfg = estimators.get("rls").example_config()
+        fast = d.registry.add("p/fast", "bbrf", {"n": 3, "m": 20})
+        slow = d.registry.add("p/slow", "bbrf", {"n": 3, "m": 20})
+        untimed = d.registry.add("p/rls", "rls", rls_cfg)
+        slow.estimate_cost = 0.5                  # as if its last solve had taken 0.5 s
+        rng = np.random.default_rng(3)
+        rows = estimators.get("bbrf").simulate({"n": 3, "m": 20}, 40, rng)
+        rls_rows = estimators.get("rls").simulate(rls_cfg, 40, rng)
+        d.ingest.process([("frisch/p/fast/@samples", wire.encode_samples(rows)),
+                          ("frisch/p/slow/@samples", wire.encode_samples(rows)),
+                          ("frisch/p/rls/@samples", wire.encode_samples(rls_rows))])
+        assert fast.published_version == fast.version == 1      # by the pass itself
+        assert slow.published_version != slow.version
+        assert untimed.published_version != untimed.version
+        assert _until(lambda: slow.published_version == slow.version
+                      and untimed.published_version == untimed.version)
+    finally:
+        d.stop()
