@@ -60,7 +60,9 @@ COUNTERS_HELP = (("messages", "Sample messages received for owned sessions."),
 INGEST_COUNTERS = {"backpressure_waits": "Ingest passes that left samples waiting in "
                                          "zenoh's channel (back-pressure).",
                    "passes": "Ingest worker passes.",
-                   "busy_seconds": "Seconds the ingest worker spent applying samples."}
+                   "busy_seconds": "Seconds the ingest worker spent applying samples.",
+                   "run_messages": "Samples messages decoded as one publisher's consecutive "
+                                   "run (the fast path)."}
 
 
 class Metrics:
