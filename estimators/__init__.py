@@ -38,6 +38,7 @@ from ._errors import (
 )
 from ._registry import create, from_state, get, kinds, register
 from ._validate import (
+    check_batch,
     check_bool,
     check_choice,
     check_float,
@@ -55,6 +56,7 @@ __all__ = [
     "RowsError",
     "StateVersionError",
     "UnknownKindError",
+    "check_batch",
     "check_bool",
     "check_choice",
     "check_float",

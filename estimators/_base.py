@@ -26,7 +26,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ._errors import ConfigError, CostError, StateVersionError
-from ._validate import check_magnitude, check_rows
+from ._validate import check_batch
 
 
 @dataclasses.dataclass
@@ -150,10 +150,33 @@ class Estimator:
 
         Raises :class:`RowsError` (state unchanged) on a malformed batch.
         """
-        x = check_rows(rows, self.width)
-        check_magnitude(x, self.max_abs, self.kind)
+        x = check_batch(rows, self.width, self.max_abs, self.kind)
         self._update(x)
         self.samples += x.shape[0]
+
+    @classmethod
+    def update_many(cls, estimators: Sequence[Estimator], batches: Sequence[Any],
+                    refused: Callable[[int, Exception], None]) -> list[bool]:
+        """``estimators[i].update(batches[i])`` for every i (estimators of ``cls``), same numbers.
+
+        Each batch stands alone: one that raises leaves its estimator unchanged
+        and the others go on; ``refused(i, exc)`` is called for it inside the
+        handler (so a trace can be formatted there, and no exception outlives
+        the call in a reference cycle). Returns, per estimator, whether its
+        batch was taken. A kind may override it to update many estimators in
+        stacked numpy calls (``bbrf`` does); the conformance suite checks that
+        both give the same state, bit for bit.
+        """
+        taken = []
+        for i, (est, rows) in enumerate(zip(estimators, batches, strict=True)):
+            try:
+                est.update(rows)
+            except Exception as exc:
+                refused(i, exc)
+                taken.append(False)
+            else:
+                taken.append(True)
+        return taken
 
     def estimate(self) -> dict[str, Any]:
         """Current estimate as a plain dict (lists, floats, ints, bools, str).

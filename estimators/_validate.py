@@ -37,6 +37,27 @@ def check_rows(rows: Any, width: int) -> np.ndarray:
     return np.ascontiguousarray(x)
 
 
+def check_batch(rows: Any, width: int, limit: float, kind: str = "") -> np.ndarray:
+    """:func:`check_rows` then :func:`check_magnitude`: the same result and errors, cheaper.
+
+    A batch whose largest and smallest entries are finite and within ``limit``
+    holds no NaN (``max`` propagates it) and no Inf, so the usual case costs
+    two reductions instead of four; any other batch goes through both checks,
+    which raise what they always raised (``non_finite`` before ``degenerate``).
+    """
+    if (type(rows) is np.ndarray and rows.dtype == np.float64 and rows.ndim == 2
+            and rows.shape[0] and rows.shape[1] == width):
+        x = rows if rows.flags.c_contiguous else np.ascontiguousarray(rows)
+    else:
+        x = check_rows(rows, width)            # converts, or raises
+    hi = float(np.maximum.reduce(x, axis=None))
+    lo = float(np.minimum.reduce(x, axis=None))
+    if not (math.isfinite(hi) and math.isfinite(lo) and hi <= limit and lo >= -limit):
+        x = check_rows(x, width)
+        check_magnitude(x, limit, kind)
+    return x
+
+
 def check_int(param: str, value: Any, *, lo: int | None = None, hi: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         if isinstance(value, float) and value.is_integer():

@@ -303,12 +303,10 @@ def check_estimate_many_equals_estimate(kind: str | type[Estimator]) -> None:
     """
     cls = _cls(kind)
     cfg = cls.example_config()
-    ests = []
+    ests = [cls(**cfg) for _ in range(7)]
     for i, n_rows in enumerate((0, 1, 7, 37, N_ROWS, 2 * N_ROWS, N_ROWS)):
-        est = cls(**cfg)
         if n_rows:
-            est.update(cls.simulate(cfg, n_rows, np.random.default_rng(11 + i)))
-        ests.append(est)
+            ests[i].update(cls.simulate(cfg, n_rows, np.random.default_rng(11 + i)))
     single = [type(e).from_state(e.state()).estimate() for e in ests]
     for what, many in (("estimate_many", cls.estimate_many(ests)),
                        ("estimate_many again", cls.estimate_many(ests)),
@@ -318,6 +316,48 @@ def check_estimate_many_equals_estimate(kind: str | type[Estimator]) -> None:
             assert_close(a, b, f"{cls.kind} {what} [{i}]", rtol=1e-12, atol=0.0)
             if cls.plain_estimate:
                 _assert_plain_types(a, f"{cls.kind} {what} [{i}]")
+
+
+def check_update_many_equals_update(kind: str | type[Estimator]) -> None:
+    """``cls.update_many`` leaves each estimator as its own ``update`` calls do, bit for bit.
+
+    Kinds with a stacked update (``bbrf``) override ``update_many``. Seven
+    estimators, each with its own stream in batches of its own size (a row, a
+    partial window, several windows), get three rounds by ``update_many`` and
+    seven more by ``update``; round two hides a NaN and a wrong-width batch,
+    round three one beyond ``max_abs``: refused in place with ``update``'s code.
+    """
+    cls = _cls(kind)
+    cfg = cls.example_config()
+    sizes = (1, 3, 7, 19, 20, 41, N_ROWS)
+    streams = [cls.simulate(cfg, 3 * size, np.random.default_rng(21 + i))
+               for i, size in enumerate(sizes)]
+    many, single = ([cls(**cfg) for _ in sizes] for _ in range(2))
+    for rnd in range(3):
+        batches: list[Any] = [s[rnd * n:(rnd + 1) * n] for s, n in zip(streams, sizes, strict=True)]
+        if rnd == 1:
+            batches[2] = np.vstack([batches[2][:-1], np.full((1, many[2].width), np.nan)])
+            batches[4] = np.zeros((3, many[4].width + 1))
+        elif rnd == 2:
+            batches[3] = np.full((2, many[3].width), 2.0 * cls.max_abs)
+        codes: dict[int, str] = {}
+
+        def refused(i: int, exc: Exception, codes: dict[int, str] = codes) -> None:
+            assert isinstance(exc, RowsError), f"{cls.kind}: update_many raised {exc!r}"
+            codes[i] = exc.code
+
+        taken = cls.update_many(many, batches, refused)
+        for i, (est, rows) in enumerate(zip(single, batches, strict=True)):
+            what = f"{cls.kind} update_many round {rnd} [{i}]"
+            try:
+                est.update(rows)
+            except RowsError as exc:
+                assert not taken[i] and codes.get(i) == exc.code, (
+                    f"{what}: update refused {exc.code!r}, update_many gave "
+                    f"{taken[i]}, {codes.get(i)!r}")
+            else:
+                assert taken[i] and i not in codes, f"{what}: refused {codes.get(i)!r}"
+            assert_same_state(many[i].state(), est.state(), what)
 
 
 def _assert_plain_types(obj: Any, path: str) -> None:
@@ -347,6 +387,7 @@ def all_checks() -> list[Callable[..., None]]:
         check_split_batches_equal_one_batch,
         check_extreme_rows,
         check_estimate_many_equals_estimate,
+        check_update_many_equals_update,
     ]
 
 

@@ -27,13 +27,17 @@ import numpy as np
 from frisch import estimators, wire
 
 from . import logs
+from .session import holding
 
 if TYPE_CHECKING:
     from .config import Limits
     from .session import Session
 
 MAX_GROUP_ROWS = 200_000    # rows joined into one update
+STACK = 32      # sessions updated by one update_many call: bounds how long their locks are held
 RUN_MIN = 8     # payloads of one key tried as one run: below, one by one is cheaper
+
+_SINGLE_UPDATE = estimators.Estimator.update_many.__func__  # type: ignore[attr-defined]
 
 
 def check_messages(payloads: list[bytes], width: int, lim: Limits, group: list[wire.Samples],
@@ -103,55 +107,158 @@ def _text(payload: bytes, exc: wire.WireError, lim: Limits, bad: Callable[[wire.
 
 def apply_group(sess: Session, msgs: list[wire.Samples]) -> tuple[int, list[tuple[str, int, int]]]:
     """Apply one session's messages in order. -> (accepted rows, [(code, messages, rows)])."""
-    width = sess.estimator.width
     failures: dict[str, list[int]] = {}
     with sess.lock:
-        st = sess.stream
-        st["messages"] += sum(m.messages for m in msgs)
-        parts: list[wire.Samples] = []
-        for m in msgs:
-            skip = sess.position(m.pub, m.seq, m.r)
-            if skip is None:
-                continue                          # a replay: counted as duplicates
-            if m.c != width or m.r == 0:
-                code = "empty_batch" if m.r == 0 else "bad_width"
-                st["rejected"] += m.r - skip
-                sess.record_error(code)
-                f = failures.setdefault(code, [0, 0])
-                f[0] += 1
-                f[1] += m.r - skip
-                continue
-            if skip:
-                m = m.tail(skip)
-            parts.append(m)
-        if not parts:
-            return 0, [(c, v[0], v[1]) for c, v in failures.items()]
+        parts = _admit(sess, msgs, failures)
         accepted = 0
-        if len(parts) == 1 or sum(p.r for p in parts) > MAX_GROUP_ROWS:
-            chunks = [[p] for p in parts] if len(parts) > 1 else [parts]
-        else:
-            chunks = [parts]
-        for chunk in chunks:
-            try:
-                rows = _join(chunk, width)
-                sess.estimator.update(rows)
-                accepted += rows.shape[0]
-            except Exception as exc:
-                if len(chunk) == 1 and chunk[0].messages == 1:
-                    _reject(sess, chunk[0], _code(sess, exc), failures)
-                    continue
-                # find the bad message(s); a run of messages is split back into them
-                for p in [piece for m in chunk for piece in m.pieces()]:
-                    try:
-                        sess.estimator.update(_join([p], width))
-                        accepted += p.r
-                    except Exception as exc1:
-                        _reject(sess, p, _code(sess, exc1), failures)
-        if accepted:
-            st["samples"] += accepted
-            sess.version += 1
-            sess.last_update = time.time()
-    return accepted, [(c, v[0], v[1]) for c, v in failures.items()]
+        if parts:
+            if len(parts) == 1 or sum(p.r for p in parts) > MAX_GROUP_ROWS:
+                chunks = [[p] for p in parts] if len(parts) > 1 else [parts]
+            else:
+                chunks = [parts]
+            for chunk in chunks:
+                accepted += _apply(sess, chunk, failures)
+            _finish(sess, accepted)
+    return accepted, _listed(failures)
+
+
+def apply_groups(groups: dict[Session, list[wire.Samples]], between: Callable[[], None]
+                 ) -> list[tuple[Session, int, list[tuple[str, int, int]]]]:
+    """Every session's messages, as :func:`apply_group` would, fewer numpy calls.
+
+    Sessions of a kind with a stacked update (``Estimator.update_many``
+    overridden: ``bbrf``) are updated ``STACK`` at a time by one
+    ``update_many`` call, holding their locks together (:func:`.holding`);
+    the others one by one. A session whose stacked batch is refused falls back
+    to its messages one by one, as in :func:`apply_group`. ``between`` runs
+    between two units of work (the worker's yield to queries). -> one
+    ``(session, accepted rows, failures)`` per session.
+    """
+    out: list[tuple[Session, int, list[tuple[str, int, int]]]] = []
+    pending: dict[type, list[tuple[Session, list[wire.Samples]]]] = {}
+    for sess, msgs in groups.items():
+        cls = type(sess.estimator)
+        if not stacked(cls):
+            between()
+            out.append((sess, *apply_group(sess, msgs)))
+            continue
+        run = pending.setdefault(cls, [])
+        run.append((sess, msgs))
+        if len(run) >= STACK:
+            between()
+            out.extend(_apply_stacked(run))
+            run.clear()
+    for run in pending.values():
+        if run:
+            between()
+            out.extend(_apply_stacked(run))
+    return out
+
+
+def stacked(cls: type) -> bool:
+    """Whether kind class ``cls`` overrides ``update_many`` with a stacked update."""
+    return getattr(cls.update_many, "__func__", _SINGLE_UPDATE) is not _SINGLE_UPDATE
+
+
+def _apply_stacked(run: list[tuple[Session, list[wire.Samples]]]
+                   ) -> list[tuple[Session, int, list[tuple[str, int, int]]]]:
+    out: list[tuple[Session, int, list[tuple[str, int, int]]]] = []
+    with holding([sess for sess, _ in run]):
+        ready: dict[type, list[tuple[Session, list[wire.Samples], dict, np.ndarray]]] = {}
+        for sess, msgs in run:
+            failures: dict[str, list[int]] = {}
+            parts = _admit(sess, msgs, failures)
+            if parts and (len(parts) == 1 or sum(p.r for p in parts) <= MAX_GROUP_ROWS):
+                rows = _join(parts, sess.estimator.width)
+                ready.setdefault(type(sess.estimator), []).append((sess, parts, failures, rows))
+                continue
+            accepted = sum(_apply(sess, [p], failures) for p in parts)
+            _finish(sess, accepted)
+            out.append((sess, accepted, _listed(failures)))
+        for cls, items in ready.items():
+            codes: dict[int, str | None] = {}
+
+            def refused(i: int, exc: Exception, items: list = items, codes: dict = codes) -> None:
+                sess, parts = items[i][0], items[i][1]
+                codes[i] = _code(sess, exc) if _single(parts) else None
+
+            taken = cls.update_many([it[0].estimator for it in items], [it[3] for it in items],
+                                    refused)
+            for i, (sess, parts, failures, rows) in enumerate(items):
+                accepted = (rows.shape[0] if taken[i]
+                            else _after_refusal(sess, parts, codes[i], failures))
+                _finish(sess, accepted)
+                out.append((sess, accepted, _listed(failures)))
+    return out
+
+
+def _admit(sess: Session, msgs: list[wire.Samples], failures: dict[str, list[int]]
+           ) -> list[wire.Samples]:
+    """Sequence and width checks of one session's messages (its lock held): the parts to apply."""
+    width = sess.estimator.width
+    st = sess.stream
+    st["messages"] += sum(m.messages for m in msgs)
+    parts: list[wire.Samples] = []
+    for m in msgs:
+        skip = sess.position(m.pub, m.seq, m.r)
+        if skip is None:
+            continue                          # a replay: counted as duplicates
+        if m.c != width or m.r == 0:
+            code = "empty_batch" if m.r == 0 else "bad_width"
+            st["rejected"] += m.r - skip
+            sess.record_error(code)
+            f = failures.setdefault(code, [0, 0])
+            f[0] += 1
+            f[1] += m.r - skip
+            continue
+        if skip:
+            m = m.tail(skip)
+        parts.append(m)
+    return parts
+
+
+def _apply(sess: Session, chunk: list[wire.Samples], failures: dict[str, list[int]]) -> int:
+    """One update of ``chunk``'s rows; on a refusal, :func:`_after_refusal`. -> rows taken."""
+    try:
+        rows = _join(chunk, sess.estimator.width)
+        sess.estimator.update(rows)
+        return rows.shape[0]
+    except Exception as exc:
+        return _after_refusal(sess, chunk, _code(sess, exc) if _single(chunk) else None,
+                              failures)
+
+
+def _single(chunk: list[wire.Samples]) -> bool:
+    return len(chunk) == 1 and chunk[0].messages == 1
+
+
+def _after_refusal(sess: Session, chunk: list[wire.Samples], code: str | None,
+                   failures: dict[str, list[int]]) -> int:
+    """A refused ``chunk``: one message is rejected with ``code``; several (a run split
+    back into its messages) are applied one by one, so only the bad ones are refused."""
+    if code is not None:
+        _reject(sess, chunk[0], code, failures)
+        return 0
+    accepted = 0
+    width = sess.estimator.width
+    for p in [piece for m in chunk for piece in m.pieces()]:
+        try:
+            sess.estimator.update(_join([p], width))
+            accepted += p.r
+        except Exception as exc1:
+            _reject(sess, p, _code(sess, exc1), failures)
+    return accepted
+
+
+def _finish(sess: Session, accepted: int) -> None:
+    if accepted:
+        sess.stream["samples"] += accepted
+        sess.version += 1
+        sess.last_update = time.time()
+
+
+def _listed(failures: dict[str, list[int]]) -> list[tuple[str, int, int]]:
+    return [(c, v[0], v[1]) for c, v in failures.items()]
 
 
 def _code(sess: Session, exc: Exception) -> str:

@@ -36,7 +36,7 @@ import zenoh
 from frisch import wire
 
 from . import logs
-from .batches import apply_group, check_messages
+from .batches import apply_groups, check_messages
 from .config import Limits
 from .registry import Registry
 from .sources import SourcePayload, source_samples
@@ -89,6 +89,7 @@ class IngestWorker:
         self.bytes_out = 0           # payload bytes processed
         self.waits = 0               # passes that left samples waiting (back-pressure)
         self.run_messages = 0        # messages decoded as runs (wire.parse_samples_run)
+        self._yielded = 0.0           # perf_counter of the last yield to queries (_yield)
         self.max_pending_bytes = limits.max_pending_bytes
         self._subscribers: list[Any] = []
         self._sources: list[Any] = []   # the samples subscribers' channels (zenoh Handlers)
@@ -283,12 +284,9 @@ class IngestWorker:
                 by_key[key] = [payload]
             else:
                 same.append(payload)
-        last_yield = time.perf_counter()
+        self._yielded = time.perf_counter()
         for key, payloads in by_key.items():
-            now = time.perf_counter()
-            if now - last_yield > YIELD_EVERY:
-                time.sleep(0)          # let a waiting query thread take the GIL
-                last_yield = now
+            self._yield()
             sess = lookup(key)
             if sess is None:
                 self._unknown(key, len(payloads))
@@ -302,12 +300,7 @@ class IngestWorker:
         counters = reg.counters
         count_error = reg.count_error
         updated: list[Session] = []
-        for sess, msgs in groups.items():
-            now = time.perf_counter()
-            if now - last_yield > YIELD_EVERY:
-                time.sleep(0)          # let a waiting query thread take the GIL
-                last_yield = now
-            accepted, failures = apply_group(sess, msgs)
+        for sess, accepted, failures in apply_groups(groups, self._yield):
             counters["samples"] += accepted
             if accepted:
                 updated.append(sess)
@@ -317,6 +310,13 @@ class IngestWorker:
                          code=code, rows=rows, messages=count)
         if updated and self.after_pass is not None:
             self.after_pass(updated)
+
+    def _yield(self) -> None:
+        """Let a waiting query thread take the GIL, at most every ``YIELD_EVERY`` seconds."""
+        now = time.perf_counter()
+        if now - self._yielded > YIELD_EVERY:
+            time.sleep(0)
+            self._yielded = now
 
     def _parse(self, sess: Session, payloads: list[bytes], group: list[wire.Samples]) -> None:
         """``payloads`` of one session's key, checked into ``group`` (:func:`.check_messages`)."""

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 from frisch import estimators
 
-from .session import SLOW_ESTIMATE, Session
+from .session import SLOW_ESTIMATE, Session, holding
 
 CHUNK = 16     # sessions solved per call: bounds how long their locks are held together
 
@@ -57,14 +57,11 @@ def prime(chunk: Sequence[Session]) -> None:
     """Solve the stale estimates of ``chunk`` (one kind class) in one batched call.
 
     Every session's lock is held through the call, so each estimate is of one
-    consistent state; ingest and queries take one session lock at a time, so
-    holding several cannot deadlock.
+    consistent state; the locks are taken in the one order :func:`.holding`
+    gives, as the ingest worker's stacked update takes them, so holding several
+    cannot deadlock.
     """
-    held: list[Session] = []
-    try:
-        for sess in chunk:
-            sess.lock.acquire()
-            held.append(sess)
+    with holding(chunk):
         todo = [s for s in chunk if s.estimate_is_stale()]
         if not todo:
             return
@@ -73,6 +70,3 @@ def prime(chunk: Sequence[Session]) -> None:
         cost = (time.perf_counter() - t0) / len(todo)
         for sess, est in zip(todo, ests, strict=True):
             sess.store_estimate(est, cost)
-    finally:
-        for sess in held:
-            sess.lock.release()

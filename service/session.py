@@ -7,8 +7,10 @@ zenoh callbacks that call in here run on their own threads.
 from __future__ import annotations
 
 import collections
+import contextlib
 import threading
 import time
+from collections.abc import Iterable, Iterator
 from typing import Any
 
 import numpy as np
@@ -116,6 +118,26 @@ class HistoryRing:
         """The newest ``n`` entries, oldest first (decodes only those)."""
         items = list(self._items)
         return [wire.decode(d) for d in items[max(len(items) - n, 0):]] if n > 0 else []
+
+
+@contextlib.contextmanager
+def holding(sessions: Iterable[Session]) -> Iterator[None]:
+    """The locks of all of ``sessions``, taken in one global order (``id``), released after.
+
+    Two parts hold several session locks at once: the ingest worker's stacked
+    update and the publication pass's batched solve. Taking them in one order
+    makes a deadlock between the two impossible; every other part takes one
+    session lock at a time.
+    """
+    held: list[threading.Lock] = []
+    try:
+        for sess in sorted(sessions, key=id):
+            sess.lock.acquire()
+            held.append(sess.lock)
+        yield
+    finally:
+        for lock in reversed(held):
+            lock.release()
 
 
 class Session:

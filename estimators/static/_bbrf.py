@@ -9,7 +9,7 @@ covariances [BBRF eq. 9] in ``_windows``.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -31,6 +31,7 @@ from ._moments import _moments_update
 from ._p2_quantile import _p2_feed, _p2_init, _p2_value
 from ._paper import bbrf_paper_rows, paper_noise_variances
 from ._single_set import frisch_set
+from ._stacked import update_many
 from ._windows import block_windows, sliding_windows
 
 
@@ -200,10 +201,6 @@ class BBRF(Estimator):
     def _window_state(self) -> dict[str, np.ndarray]:
         return {"buf": self._buf, "s2": self._s2, "s1": self._s1, "shift": self._shift}
 
-    def _block_windows(self, win: dict[str, np.ndarray], x: np.ndarray
-                       ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        return block_windows(win, x, self.config.m, self.config.demean)
-
     def _sliding_windows(self, win: dict[str, np.ndarray], t0: int, x: np.ndarray
                          ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         return sliding_windows(win, t0, x, self.config.m, self.config.demean)
@@ -232,7 +229,7 @@ class BBRF(Estimator):
         for start in range(0, x.shape[0], per_chunk):
             part = x[start: start + per_chunk]
             if cfg.window == "block":
-                covs, win = self._block_windows(win, part)
+                covs, win = block_windows(win, part, cfg.m, cfg.demean)
             else:
                 covs, win = self._sliding_windows(win, t0 + start, part)
             if not covs.shape[0]:
@@ -299,6 +296,12 @@ class BBRF(Estimator):
     def estimate_many(cls, estimators: Sequence[Estimator]) -> list[dict[str, Any]]:
         """The Frisch sets of all in a few numpy calls (``_batch_sets``), same numbers."""
         return bbrf_estimates(estimators)
+
+    @classmethod
+    def update_many(cls, estimators: Sequence[Estimator], batches: Sequence[Any],
+                    refused: Callable[[int, Exception], None]) -> list[bool]:
+        """Block windows of all in stacked numpy calls (``_stacked``), the same states."""
+        return update_many(estimators, batches, refused)
 
     def _estimate(self, total: Any = None) -> dict[str, Any]:
         cfg = self.config

@@ -148,3 +148,46 @@ def test_a_shard_subscribes_only_to_the_names_it_owns():
             c.close()
     finally:
         d.stop()
+
+
+def _many_sessions() -> Daemon:
+    d = Daemon(DaemonConfig(listen=[], id="ingest-stack"))
+    for i in range(40):                                   # more than one STACK of bbrf
+        d.registry.add(f"s/{i}", "bbrf", {"n": 3, "m": 20, "demean": i % 2 == 1})
+    d.registry.add("s/rls", "rls", {"na": 2, "nb": 2})
+    return d
+
+
+def test_a_pass_over_many_sessions_equals_one_pass_per_session(monkeypatch):
+    """bbrf sessions of a pass are updated in stacked calls (``update_many``): the same
+    states, counters and errors as one pass per session, refused messages isolated."""
+    batch: list[tuple[str, bytes]] = []
+    for i in range(40):
+        rows = _rows(90, 100 + i)
+        key = f"frisch/s/{i}/@samples"
+        for n, j in enumerate(range(0, 90, 1 + i % 7)):
+            part = rows[j:j + 1 + i % 7].copy()
+            if i in (3, 35) and n == 2:
+                part[0, 0] = np.nan                       # one bad message in a group
+            batch.append((key, wire.encode_samples(part, pub="p", seq=j)))
+        if i == 8:
+            batch.append((key, wire.encode_samples(np.ones((2, 4)), pub="p", seq=90)))
+    batch.append(("frisch/s/rls/@samples", wire.encode_samples(np.ones((3, 2)), pub="r", seq=0)))
+    calls: list[str] = []
+    original = estimators.get("bbrf")._update
+    monkeypatch.setattr(estimators.get("bbrf"), "_update",
+                        lambda self, x: calls.append("one") or original(self, x))
+    one, each = _many_sessions(), _many_sessions()
+    one.ingest.process(batch)
+    # one by one: only the good messages of the two groups with a bad one (23 and 90)
+    assert len(calls) == 22 + 89
+    for name in [f"s/{i}" for i in range(40)] + ["s/rls"]:
+        key = f"frisch/{name}/@samples"
+        each.ingest.process([item for item in batch if item[0] == key])
+    for name in [f"s/{i}" for i in range(40)] + ["s/rls"]:
+        a, b = one.registry.get(name), each.registry.get(name)
+        assert a.stream == b.stream and a.errors == b.errors, name
+        assert_same_state(a.estimator.state(), b.estimator.state(), name)
+    assert one.registry.get("s/3").errors == {"non_finite": 1}
+    assert one.registry.get("s/8").errors == {"bad_width": 1}
+    assert one.registry.counters == each.registry.counters
