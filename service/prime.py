@@ -65,8 +65,8 @@ def prime(chunk: Sequence[Session]) -> None:
         todo = [s for s in chunk if s.estimate_is_stale()]
         if not todo:
             return
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         ests = type(todo[0].estimator).estimate_many([s.estimator for s in todo])
-        cost = (time.perf_counter() - t0) / len(todo)
+        cost = (time.thread_time() - t0) / len(todo)
         for sess, est in zip(todo, ests, strict=True):
             sess.store_estimate(est, cost)

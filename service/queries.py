@@ -40,7 +40,9 @@ from .replies import (
     estimate_bundle,
     estimate_payload,
     session_config,
+    solve_stale,
 )
+from .session import Session
 from .sources import split_source
 
 MAX_AGE_LIMIT = 3600.0     # seconds: the largest ?max_age= an estimate query may ask for
@@ -120,20 +122,21 @@ class Queries:
                         raise DaemonError("bad_parameter", "bundle does not take history")
                     matched = reg.matching(key, "estimate")
                     if matched:        # one reply for all, on the query's own key expression
+                        solve_stale(matched, max_age)
                         payload, enc = estimate_bundle(matched, self.daemon_id, max_age, fmt)
                         query.reply(query.key_expr, payload, encoding=enc)
                     return
-                for sess in reg.matching(key, "estimate"):
-                    if history:
-                        payload, enc = encode_body(
-                            estimate_body(sess, self.daemon_id, history=history), fmt)
-                    elif fmt == "json":
-                        payload = as_json(estimate_payload(sess, self.daemon_id, max_age))
-                        enc = JSON
-                    else:
-                        payload = estimate_payload(sess, self.daemon_id, max_age)
-                        enc = MSGPACK
-                    query.reply(reg.keyexpr(sess, "estimate"), payload, encoding=enc)
+                matched = reg.matching(key, "estimate")
+                if len(matched) > 1 and not history:
+                    solve_stale(matched, max_age)
+                # every reply is built before the first is sent: each send gives the GIL
+                # back, and samples applied meanwhile would make the next sessions stale
+                # again (one estimate() each); the replies are one cut of the sessions
+                replies = [(reg.keyexpr(sess, "estimate"),
+                            *self._estimate_reply(sess, history, max_age, fmt))
+                           for sess in matched]
+                for keyexpr, payload, enc in replies:
+                    query.reply(keyexpr, payload, encoding=enc)
             except (DaemonError, wire.WireError) as exc:
                 self._reply_err(query, exc.code, exc.message)
             except Exception as exc:
@@ -141,6 +144,15 @@ class Queries:
                 logs.log("internal_error", "error", code="internal", message=repr(exc),
                          trace=traceback.format_exc(limit=3))
                 self._reply_err(query, "internal", repr(exc))
+
+    def _estimate_reply(self, sess: Session, history: int, max_age: float, fmt: str
+                        ) -> tuple[Any, zenoh.Encoding]:
+        """One session's ``@estimate`` reply payload and encoding."""
+        if history:
+            return encode_body(estimate_body(sess, self.daemon_id, history=history), fmt)
+        if fmt == "json":
+            return as_json(estimate_payload(sess, self.daemon_id, max_age)), JSON
+        return estimate_payload(sess, self.daemon_id, max_age), MSGPACK
 
     def on_create(self, query: zenoh.Query) -> None:
         self._guarded(query, self._create)

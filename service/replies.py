@@ -16,6 +16,7 @@ import zenoh
 
 from frisch import wire
 
+from .prime import pass_chunks, prime
 from .session import Session
 
 #: the zenoh encodings of everything the daemon sends (built once)
@@ -65,12 +66,32 @@ def estimate_payload(sess: Session, daemon_id: str, max_age: float = 0.0) -> zen
     """
     tag = sess.tag()                 # read before building: the cache is never staler
     cached = sess.reply_cache
-    if cached is not None and (cached[0] == tag or
-                               (max_age > 0.0 and time.monotonic() - cached[2] <= max_age)):
-        return cached[1]
+    if _fresh(cached, tag, max_age):
+        return cached[1]                 # type: ignore[index]
     payload = zenoh.ZBytes(wire.encode(estimate_body(sess, daemon_id)))
     sess.reply_cache = (tag, payload, time.monotonic())
     return payload
+
+
+def _fresh(cached: tuple | None, tag: tuple, max_age: float) -> bool:
+    return cached is not None and (cached[0] == tag or
+                                   (max_age > 0.0 and time.monotonic() - cached[2] <= max_age))
+
+
+def solve_stale(sessions: Sequence[Session], max_age: float = 0.0) -> None:
+    """Before a wildcard's replies: solve, in batched calls, the sessions whose cached
+    reply would not do (:func:`estimate_payload` would solve them one at a time).
+
+    Sessions of a kind with a batched solve (``bbrf``) go to :func:`.prime` a
+    chunk at a time (the same numbers; about 1.4 us a session instead of
+    ~100 us for one ``estimate()``), so a wildcard over many busy sessions
+    then only encodes their replies. Other kinds are left to
+    :func:`estimate_payload`, as before.
+    """
+    stale = [s for s in sessions if not _fresh(s.reply_cache, s.tag(), max_age)]
+    for chunk in pass_chunks(stale):
+        if len(chunk) > 1:
+            prime(chunk)
 
 
 def estimate_bundle(sessions: Sequence[Session], daemon_id: str, max_age: float = 0.0,

@@ -170,7 +170,10 @@ class Session:
         self.errors: dict[str, int] = {}
         self.last_update = 0.0
         self.max_publishers = max_publishers
-        self.estimate_cost = 0.0       # seconds the last estimate() took
+        # CPU seconds the last estimate() took (this thread's, not the wall clock: time
+        # spent waiting for the GIL or a lock under load is not the solve's cost, and
+        # counted as such it throttled the publications of busy sessions)
+        self.estimate_cost = 0.0
         self.solve_after = 0.0         # monotonic time before which an over-budget kind waits
         self.keyexprs: dict[str, Any] = {}   # channel -> zenoh.KeyExpr (Registry.keyexpr)
         self.reply_cache: tuple | None = None  # (stream tag, encoded reply, monotonic built)
@@ -273,9 +276,9 @@ class Session:
     def snapshot_estimate(self) -> dict[str, Any]:
         """Estimate + stream counters, cached per version (call with the lock held)."""
         if self._cache_version != self.version or self._cache is None:
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             self._cache = self.estimator.estimate()
-            self.estimate_cost = time.perf_counter() - t0
+            self.estimate_cost = time.thread_time() - t0
             if self.estimate_cost > SOLVE_BUDGET:
                 self.solve_after = time.monotonic() + BUDGET_SPACING * self.estimate_cost
             self._cache_version = self.version
@@ -319,9 +322,9 @@ class Session:
             version = self.version
             clone = type(self.estimator).from_state(self.estimator.state())
             stream = self.stream_info()
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         est = clone.estimate()
-        cost = time.perf_counter() - t0
+        cost = time.thread_time() - t0
         with self.lock:
             self.estimate_cost = cost
             if cost > SOLVE_BUDGET:

@@ -56,7 +56,8 @@ def _moments_update(weight: float, mean: np.ndarray, scatter: np.ndarray, x: np.
     old_w = decay * weight
     new_w = old_w + wb
     if not demean:                           # the mean is not needed (kept at 0)
-        return new_w, mean, decay * scatter + _gram(xw, x)
+        # 1.0 * s == s exactly: without forgetting the product is skipped, same bits
+        return new_w, mean, (scatter if decay == 1.0 else decay * scatter) + _gram(xw, x)
     mean_b = xw.sum(axis=0) / wb
     xc = x - mean_b
     scat_b = _gram(xc if w is None else xc * w[:, None], xc)

@@ -88,3 +88,22 @@ def test_daemon_refuses_the_expensive_config_with_limit_exceeded():
         reg.add("p", "frisch-pair", {"n": 32})
     assert info.value.code == "limit_exceeded" and "n=32" in info.value.message
     reg.add("q", "frisch-pair", {"n": 12})
+
+
+def test_cost_is_the_solve_cpu_time_not_time_spent_waiting(monkeypatch):
+    """A solve's cost (which throttles publications: at most every 10 x cost) is its
+    thread's CPU time: a solve that waited 50 ms (for the GIL or a lock under load,
+    here a sleep) is still a cheap one. Measured as wall time it made every busy
+    session of a loaded daemon look expensive and cut its publications."""
+    cls = estimators.get("rls")
+    real = cls.estimate
+
+    def waiting_estimate(self):
+        time.sleep(0.05)                    # gives the CPU away, as a GIL wait does
+        return real(self)
+
+    monkeypatch.setattr(cls, "estimate", waiting_estimate)
+    sess = _session("waits")
+    sess.current_estimate()
+    assert 0.0 < sess.estimate_cost < 0.01
+    assert "solve_budget" not in sess.current_estimate().get("flags", [])

@@ -145,3 +145,32 @@ def test_stop_applies_queued_samples_before_the_final_snapshot(tmp_path) -> None
         d.stop()
     rec = read_snapshot(str(path))["sessions"][0]
     assert rec["name"] == "s" and rec["samples"] == 50
+
+
+def test_a_wildcard_solves_its_stale_sessions_in_batched_calls(monkeypatch):
+    """Stale bbrf sessions of a wildcard get (per-session replies and ?bundle) are solved
+    by ``estimate_many`` a chunk at a time, not one ``estimate()`` each, and the replies
+    are what an exact query of each session gives."""
+    q, reg = _queries()
+    cls = estimators.get("bbrf")
+    for i in range(20):
+        reg.add(f"w/{i}", "bbrf", {"n": 3, "m": 20})
+    rng = np.random.default_rng(4)
+    singles = []
+    monkeypatch.setattr(cls, "estimate", lambda self: singles.append(1) or 1 / 0)
+    for bundle in (False, True):
+        for i in range(20):
+            reg.get(f"w/{i}").ingest(cls.simulate({"n": 3, "m": 20}, 45, rng), None, None)
+        query = _Query("frisch/w/*/@estimate")
+        if bundle:
+            query.parameters = {"bundle": ""}
+        q.on_estimate(query)
+        assert not query.errors and singles == []
+        got = (query.replies[0][1]["estimates"] if bundle
+               else {k.split("/")[2]: body for k, body in query.replies})
+        assert len(got) == 20
+        monkeypatch.undo()
+        for i in range(20):
+            one = _ask(q.on_estimate, f"frisch/w/{i}/@estimate").replies[0][1]
+            assert one["estimate"] == got[f"w/{i}" if bundle else str(i)]["estimate"]
+        monkeypatch.setattr(cls, "estimate", lambda self: singles.append(1) or 1 / 0)

@@ -276,32 +276,40 @@ def test_memory_publisher_ids_of_1MiB(hostile: Hostile) -> None:
 
 def test_memory_history_ring_is_counted(hostile: Hostile) -> None:
     """A wide ``frisch`` session publishes big estimates into its 100-deep history ring:
-    the ring's bytes count against ``max_state_bytes`` (2 MB here)."""
-    name = hostile.fresh("mem-history")
+    the ring's bytes count against ``max_state_bytes`` (2 MB here).
+
+    Twice, with a fresh session each time: the first round also pays what a daemon
+    allocates once (a 128-wide solve's BLAS buffers, the kind's lazy imports: 46-50 MiB
+    measured here, at the bound), so only the second round is held to
+    ``RSS_GROWTH_LIMIT``; a ring that kept what it does not count would grow it again
+    (five rounds measured 47.6, 15.3, 3.1, 1.2 and 0.5 MiB: the allocator settles).
+    """
     n = 128
-    try:
-        with guarded(hostile) as info:
-            replies = hostile.d.request(name, "create", {"v": 1, "kind": "frisch",
-                                                         "config": {"n": n}})
-            if replies and replies[0].code == "limit_exceeded":
-                return                                   # refused up front: bounded too
-            assert [r.code for r in replies] == ["ok"], [r.payload[:300] for r in replies]
-            rows = simulate("frisch", {"n": n}, 2000, 5)
-            seq = 0
-            t_end = time.monotonic() + 4.0
-            while time.monotonic() < t_end:                 # a new estimate every pass
-                chunk = rows[seq % 1900:seq % 1900 + 20]
-                hostile.d.put(name, samples_raw(chunk, pub="w", seq=seq))
-                seq += chunk.shape[0]
-                time.sleep(0.02)
-            hist = hostile.d.request(name, "estimate", params="history=100", timeout=10.0)
-            assert [r.code for r in hist] == ["ok"]
-            size = len(hist[0].payload)
-            assert size <= 1.25 * STATE_LIMIT, \
-                f"?history=100 reply of {size / 1e6:.1f} MB > max_state_bytes (2 MB)"
-            info["max_reply"] = size
-    finally:
-        hostile.d.delete(name)
+    for round_, limit in ((0, 256 * 2**20), (1, 0)):
+        name = hostile.fresh(f"mem-history-{round_}")
+        try:
+            with guarded(hostile, rss_limit=limit) as info:
+                replies = hostile.d.request(name, "create", {"v": 1, "kind": "frisch",
+                                                             "config": {"n": n}})
+                if replies and replies[0].code == "limit_exceeded":
+                    return                                   # refused up front: bounded too
+                assert [r.code for r in replies] == ["ok"], [r.payload[:300] for r in replies]
+                rows = simulate("frisch", {"n": n}, 2000, 5)
+                seq = 0
+                t_end = time.monotonic() + 4.0
+                while time.monotonic() < t_end:                 # a new estimate every pass
+                    chunk = rows[seq % 1900:seq % 1900 + 20]
+                    hostile.d.put(name, samples_raw(chunk, pub="w", seq=seq))
+                    seq += chunk.shape[0]
+                    time.sleep(0.02)
+                hist = hostile.d.request(name, "estimate", params="history=100", timeout=10.0)
+                assert [r.code for r in hist] == ["ok"]
+                size = len(hist[0].payload)
+                assert size <= 1.25 * STATE_LIMIT, \
+                    f"?history=100 reply of {size / 1e6:.1f} MB > max_state_bytes (2 MB)"
+                info["max_reply"] = size
+        finally:
+            hostile.d.delete(name)
 
 
 # ====================================================================== replay (finding 8)
