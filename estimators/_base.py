@@ -342,14 +342,20 @@ def _all_finite(obj: Any) -> bool:
                 return False
         return True
     if t is list:
-        try:
-            total = sum(obj)
-        except TypeError:                   # nested lists, strings, None
-            for v in obj:
-                if not _all_finite(v):
-                    return False
+        if not obj:
             return True
-        return type(total) is not float or total - total == 0.0
+        t0 = type(obj[0])
+        if t0 is float or t0 is int:        # numbers: summed in C (no TypeError to raise)
+            try:
+                total = sum(obj)
+            except TypeError:               # a mixed list
+                pass
+            else:
+                return type(total) is not float or total - total == 0.0
+        for v in obj:                       # nested lists, dicts, mixed
+            if not _all_finite(v):
+                return False
+        return True
     return True
 
 

@@ -51,6 +51,8 @@ def test_non_finite_values_become_null_with_a_flag():
     ({"a": [1.0, 2.0]}, True), ([[1.0], [float("nan")]], False), ([True, 3, None, "x"], True),
     ({"a": [float("inf"), float("-inf")]}, False), (2.0, True),
     ({"a": [1e308, 1e308]}, False),   # the sum overflows: only sends to the exact check
+    (["flag", float("nan")], False), ([1, "a", float("inf")], False), ([None, float("nan")], False),
+    ([[1.0, 2.0], {"b": [float("nan")]}], False), ([2, [3.0, float("-inf")]], False), ([], True),
 ])
 def test_all_finite(tree, finite):
     assert _all_finite(tree) is finite
