@@ -27,14 +27,14 @@ import numpy as np
 from frisch import estimators, wire
 
 from . import logs
-from .session import holding
+from .session import holding_free
 
 if TYPE_CHECKING:
     from .config import Limits
     from .session import Session
 
 MAX_GROUP_ROWS = 200_000    # rows joined into one update
-STACK = 32      # sessions updated by one update_many call: bounds how long their locks are held
+STACK = 32      # sessions per update_many call (stacked_updates): bounds how long locks are held
 RUN_MIN = 8     # payloads of one key tried as one run: below, one by one is cheaper
 
 _SINGLE_UPDATE = estimators.Estimator.update_many.__func__  # type: ignore[attr-defined]
@@ -122,14 +122,16 @@ def apply_group(sess: Session, msgs: list[wire.Samples]) -> tuple[int, list[tupl
     return accepted, _listed(failures)
 
 
-def apply_groups(groups: dict[Session, list[wire.Samples]], between: Callable[[], None]
-                 ) -> list[tuple[Session, int, list[tuple[str, int, int]]]]:
+def apply_groups(groups: dict[Session, list[wire.Samples]], between: Callable[[], None],
+                 stack: int = STACK) -> list[tuple[Session, int, list[tuple[str, int, int]]]]:
     """Every session's messages, as :func:`apply_group` would, fewer numpy calls.
 
     Sessions of a kind with a stacked update (``Estimator.update_many``
-    overridden: ``bbrf``) are updated ``STACK`` at a time by one
-    ``update_many`` call, holding their locks together (:func:`.holding`);
-    the others one by one. A session whose stacked batch is refused falls back
+    overridden: ``bbrf``) are updated ``stack`` at a time by one
+    ``update_many`` call, holding the locks of those that are free together
+    (:func:`.holding_free`: a session a query holds is updated on its own after,
+    so the worker never waits for a lock while it holds others); the others
+    one by one. A session whose stacked batch is refused falls back
     to its messages one by one, as in :func:`apply_group`. ``between`` runs
     between two units of work (the worker's yield to queries). -> one
     ``(session, accepted rows, failures)`` per session.
@@ -138,13 +140,13 @@ def apply_groups(groups: dict[Session, list[wire.Samples]], between: Callable[[]
     pending: dict[type, list[tuple[Session, list[wire.Samples]]]] = {}
     for sess, msgs in groups.items():
         cls = type(sess.estimator)
-        if not stacked(cls):
+        if stack <= 1 or not stacked(cls):
             between()
             out.append((sess, *apply_group(sess, msgs)))
             continue
         run = pending.setdefault(cls, [])
         run.append((sess, msgs))
-        if len(run) >= STACK:
+        if len(run) >= stack:
             between()
             out.extend(_apply_stacked(run))
             run.clear()
@@ -163,9 +165,11 @@ def stacked(cls: type) -> bool:
 def _apply_stacked(run: list[tuple[Session, list[wire.Samples]]]
                    ) -> list[tuple[Session, int, list[tuple[str, int, int]]]]:
     out: list[tuple[Session, int, list[tuple[str, int, int]]]] = []
-    with holding([sess for sess, _ in run]):
+    with holding_free([sess for sess, _ in run]) as busy:
         ready: dict[type, list[tuple[Session, list[wire.Samples], dict, np.ndarray]]] = {}
         for sess, msgs in run:
+            if busy and sess in busy:
+                continue                      # a query holds it: on its own, below
             failures: dict[str, list[int]] = {}
             parts = _admit(sess, msgs, failures)
             if parts and (len(parts) == 1 or sum(p.r for p in parts) <= MAX_GROUP_ROWS):
@@ -189,6 +193,9 @@ def _apply_stacked(run: list[tuple[Session, list[wire.Samples]]]
                             else _after_refusal(sess, parts, codes[i], failures))
                 _finish(sess, accepted)
                 out.append((sess, accepted, _listed(failures)))
+    for sess, msgs in run:
+        if busy and sess in busy:
+            out.append((sess, *apply_group(sess, msgs)))
     return out
 
 

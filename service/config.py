@@ -152,6 +152,7 @@ class DaemonConfig:
     multicast_scouting: bool = False
     demo: bool = False
     switch_interval: float = 0.0005  # seconds: CPython GIL switch interval (default 0.005)
+    stacked_updates: int = 32       # sessions updated together (Estimator.update_many); 1: alone
     limits: Limits = dataclasses.field(default_factory=Limits)
 
     def validate(self) -> None:
@@ -180,6 +181,8 @@ class DaemonConfig:
                                  "e.g. 'plant-a/**')")
         if not 0 <= self.switch_interval <= 1:
             raise ConfigError("switch_interval must be in [0, 1] seconds (0: leave CPython's)")
+        if not 1 <= self.stacked_updates <= 1024:
+            raise ConfigError("stacked_updates must be in [1, 1024] sessions (1: one at a time)")
         if self.metrics:
             host, sep, port = self.metrics.rpartition(":")
             if not sep or not host or not port.isdigit():
@@ -228,6 +231,8 @@ class DaemonConfig:
             _check_number(key, getattr(self, key), integer=False)
         self.history = _integral(self.history)
         _check_number("history", self.history, integer=True)
+        self.stacked_updates = _integral(self.stacked_updates)
+        _check_number("stacked_updates", self.stacked_updates, integer=True)
         self.metrics_estimates_limit = _integral(self.metrics_estimates_limit)
         _check_number("metrics_estimates_limit", self.metrics_estimates_limit, integer=True,
                       positive=True)

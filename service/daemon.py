@@ -73,7 +73,8 @@ class Daemon:
         self.publisher = Publisher(self.registry, config)
         self.ingest = IngestWorker(self.registry, config.limits,
                                    observe_pass=self._observe_ingest_pass,
-                                   after_pass=self.publisher.publish_changed)
+                                   after_pass=self.publisher.publish_changed,
+                                   stack=config.stacked_updates)
         self.queries = Queries(self.registry, config, status=self.status,
                                observe=self._observe_query)
         self.metrics = Metrics(self.registry, self.publisher, config, status=self.status)

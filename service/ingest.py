@@ -36,7 +36,7 @@ import zenoh
 from frisch import wire
 
 from . import logs
-from .batches import apply_groups, check_messages
+from .batches import STACK, apply_groups, check_messages
 from .config import Limits
 from .registry import Registry
 from .sources import SourcePayload, source_samples
@@ -73,9 +73,11 @@ class IngestWorker:
 
     def __init__(self, registry: Registry, limits: Limits,
                  observe_pass: Callable[[float], None] | None = None,
-                 after_pass: Callable[[list[Session]], None] | None = None) -> None:
+                 after_pass: Callable[[list[Session]], None] | None = None,
+                 stack: int = STACK) -> None:
         self.registry = registry
         self.limits = limits
+        self.stack = stack                   # sessions per update_many call (stacked_updates)
         self.observe_pass = observe_pass     # told each pass's seconds (latency histogram)
         self.after_pass = after_pass         # told the sessions a pass updated (publications)
         self.queue: collections.deque = collections.deque()
@@ -300,7 +302,7 @@ class IngestWorker:
         counters = reg.counters
         count_error = reg.count_error
         updated: list[Session] = []
-        for sess, accepted, failures in apply_groups(groups, self._yield):
+        for sess, accepted, failures in apply_groups(groups, self._yield, self.stack):
             counters["samples"] += accepted
             if accepted:
                 updated.append(sess)

@@ -124,9 +124,10 @@ class HistoryRing:
 def holding(sessions: Iterable[Session]) -> Iterator[None]:
     """The locks of all of ``sessions``, taken in one global order (``id``), released after.
 
-    Two parts hold several session locks at once: the ingest worker's stacked
-    update and the publication pass's batched solve. Taking them in one order
-    makes a deadlock between the two impossible; every other part takes one
+    The batched solves (a publication pass's, a wildcard query's) hold several
+    session locks at once, on several threads; taking them in one order makes
+    a deadlock between them impossible. The ingest worker's stacked update
+    takes only free locks (:func:`holding_free`) and every other part one
     session lock at a time.
     """
     held: list[threading.Lock] = []
@@ -135,6 +136,31 @@ def holding(sessions: Iterable[Session]) -> Iterator[None]:
             sess.lock.acquire()
             held.append(sess.lock)
         yield
+    finally:
+        for lock in reversed(held):
+            lock.release()
+
+
+@contextlib.contextmanager
+def holding_free(sessions: Iterable[Session]) -> Iterator[list[Session]]:
+    """The locks of those of ``sessions`` that are free now, taken without waiting;
+    yields the others (busy), released after.
+
+    The ingest worker's stacked update holds these through one ``update_many``
+    and never waits for a lock while it holds some: a session whose lock a
+    query or a batched solve holds is left out (and updated on its own after,
+    its one lock taken as usual), so no thread queues behind a chain of locks
+    that are each waiting for the GIL.
+    """
+    held: list[threading.Lock] = []
+    busy: list[Session] = []
+    try:
+        for sess in sessions:
+            if sess.lock.acquire(blocking=False):
+                held.append(sess.lock)
+            else:
+                busy.append(sess)
+        yield busy
     finally:
         for lock in reversed(held):
             lock.release()

@@ -150,8 +150,8 @@ def test_a_shard_subscribes_only_to_the_names_it_owns():
         d.stop()
 
 
-def _many_sessions() -> Daemon:
-    d = Daemon(DaemonConfig(listen=[], id="ingest-stack"))
+def _many_sessions(stack: int = 32) -> Daemon:
+    d = Daemon(DaemonConfig(listen=[], id="ingest-stack", stacked_updates=stack))
     for i in range(40):                                   # more than one STACK of bbrf
         d.registry.add(f"s/{i}", "bbrf", {"n": 3, "m": 20, "demean": i % 2 == 1})
     d.registry.add("s/rls", "rls", {"na": 2, "nb": 2})
@@ -177,17 +177,21 @@ def test_a_pass_over_many_sessions_equals_one_pass_per_session(monkeypatch):
     original = estimators.get("bbrf")._update
     monkeypatch.setattr(estimators.get("bbrf"), "_update",
                         lambda self, x: calls.append("one") or original(self, x))
-    one, each = _many_sessions(), _many_sessions()
+    one, each, alone = _many_sessions(), _many_sessions(), _many_sessions(stack=1)
     one.ingest.process(batch)
     # one by one: only the good messages of the two groups with a bad one (23 and 90)
     assert len(calls) == 22 + 89
+    calls.clear()
+    alone.ingest.process(batch)               # stacked_updates=1: one update per session
+    assert len(calls) == 40 - 2 + 22 + 89
     for name in [f"s/{i}" for i in range(40)] + ["s/rls"]:
         key = f"frisch/{name}/@samples"
         each.ingest.process([item for item in batch if item[0] == key])
     for name in [f"s/{i}" for i in range(40)] + ["s/rls"]:
-        a, b = one.registry.get(name), each.registry.get(name)
-        assert a.stream == b.stream and a.errors == b.errors, name
+        a, b, c = one.registry.get(name), each.registry.get(name), alone.registry.get(name)
+        assert a.stream == b.stream == c.stream and a.errors == b.errors == c.errors, name
         assert_same_state(a.estimator.state(), b.estimator.state(), name)
+        assert_same_state(a.estimator.state(), c.estimator.state(), name)
     assert one.registry.get("s/3").errors == {"non_finite": 1}
     assert one.registry.get("s/8").errors == {"bad_width": 1}
     assert one.registry.counters == each.registry.counters
