@@ -10,7 +10,7 @@ from __future__ import annotations
 import threading
 
 from frisch import estimators
-from frisch.service.session import Session, holding
+from frisch.service.session import Session, holding, holding_free
 
 
 def test_opposite_orders_never_deadlock():
@@ -42,3 +42,15 @@ def test_locks_are_released_when_the_body_raises():
     except RuntimeError:
         pass
     assert not any(s.lock.locked() for s in sessions)
+
+
+def test_holding_free_takes_only_free_locks_and_never_waits():
+    sessions = [Session(f"s{i}", estimators.create("rls", na=1, nb=1)) for i in range(4)]
+    sessions[2].lock.acquire()                     # a query holds it
+    try:
+        with holding_free(sessions) as busy:
+            assert busy == [sessions[2]]
+            assert all(s.lock.locked() for s in sessions)
+        assert [s.lock.locked() for s in sessions] == [False, False, True, False]
+    finally:
+        sessions[2].lock.release()
