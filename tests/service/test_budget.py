@@ -26,8 +26,8 @@ def _slow(monkeypatch, seconds: float) -> Session:
     real = cls.estimate
 
     def slow_estimate(self):
-        t0 = time.perf_counter()
-        while time.perf_counter() - t0 < seconds:     # CPU, not sleep: holds the GIL
+        t0 = time.thread_time()
+        while time.thread_time() - t0 < seconds:      # CPU seconds (a solve's cost), held GIL
             pass
         return real(self)
 
