@@ -172,8 +172,13 @@ def _apply_stacked(run: list[tuple[Session, list[wire.Samples]]]
                 continue                      # a query holds it: on its own, below
             failures: dict[str, list[int]] = {}
             parts = _admit(sess, msgs, failures)
+            rows = None
             if parts and (len(parts) == 1 or sum(p.r for p in parts) <= MAX_GROUP_ROWS):
-                rows = _join(parts, sess.estimator.width)
+                try:
+                    rows = _join(parts, sess.estimator.width)
+                except Exception:             # as in apply_group: each part on its own
+                    rows = None
+            if rows is not None:
                 ready.setdefault(type(sess.estimator), []).append((sess, parts, failures, rows))
                 continue
             accepted = sum(_apply(sess, [p], failures) for p in parts)
