@@ -27,6 +27,7 @@ import numpy as np
 from frisch import estimators, wire
 
 from . import logs
+from .prime import overrides
 from .session import holding_free
 
 if TYPE_CHECKING:
@@ -36,8 +37,6 @@ if TYPE_CHECKING:
 MAX_GROUP_ROWS = 200_000    # rows joined into one update
 STACK = 32      # sessions per update_many call (stacked_updates): bounds how long locks are held
 RUN_MIN = 8     # payloads of one key tried as one run: below, one by one is cheaper
-
-_SINGLE_UPDATE = estimators.Estimator.update_many.__func__  # type: ignore[attr-defined]
 
 
 def check_messages(payloads: list[bytes], width: int, lim: Limits, group: list[wire.Samples],
@@ -159,7 +158,7 @@ def apply_groups(groups: dict[Session, list[wire.Samples]], between: Callable[[]
 
 def stacked(cls: type) -> bool:
     """Whether kind class ``cls`` overrides ``update_many`` with a stacked update."""
-    return getattr(cls.update_many, "__func__", _SINGLE_UPDATE) is not _SINGLE_UPDATE
+    return overrides(cls, "update_many")
 
 
 def _apply_stacked(run: list[tuple[Session, list[wire.Samples]]]

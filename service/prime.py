@@ -19,12 +19,16 @@ from .session import SLOW_ESTIMATE, Session, holding
 
 CHUNK = 16     # sessions solved per call: bounds how long their locks are held together
 
-_SINGLE = estimators.Estimator.estimate_many.__func__  # type: ignore[attr-defined]
+def overrides(cls: type, method: str) -> bool:
+    """Whether kind class ``cls`` overrides ``Estimator.<method>`` (``estimate_many``,
+    ``update_many``): a batched form of its own rather than one call per estimator."""
+    base = getattr(estimators.Estimator, method).__func__
+    return getattr(getattr(cls, method), "__func__", base) is not base
 
 
 def batched(cls: type) -> bool:
     """Whether kind class ``cls`` overrides ``estimate_many`` with a batched solve."""
-    return getattr(cls.estimate_many, "__func__", _SINGLE) is not _SINGLE
+    return overrides(cls, "estimate_many")
 
 
 def pass_chunks(sessions: Sequence[Session]) -> list[list[Session]]:
