@@ -35,6 +35,7 @@ from frisch import wire
 
 from . import logs
 from .config import DaemonConfig
+from .handoff import Handoff
 from .ingest import IngestWorker
 from .metrics import Metrics
 from .publisher import Publisher
@@ -70,13 +71,15 @@ class Daemon:
         self.registry = Registry(config.prefix, config.owns, config.limits,
                                  history=config.history)
         self.snapshots = Snapshotter(self.registry, config) if config.snapshot else None
-        self.publisher = Publisher(self.registry, config)
+        # the query handlers in flight, for the loops that decide when to yield the GIL
+        handoff = Handoff()
+        self.publisher = Publisher(self.registry, config, handoff)
         self.ingest = IngestWorker(self.registry, config.limits,
                                    observe_pass=self._observe_ingest_pass,
                                    after_pass=self.publisher.publish_changed,
-                                   stack=config.stacked_updates)
+                                   stack=config.stacked_updates, handoff=handoff)
         self.queries = Queries(self.registry, config, status=self.status,
-                               observe=self._observe_query)
+                               observe=self._observe_query, handoff=handoff)
         self.metrics = Metrics(self.registry, self.publisher, config, status=self.status)
         self.zsession: zenoh.Session | None = None
         self.zenoh_id: str | None = None

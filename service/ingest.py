@@ -38,6 +38,7 @@ from frisch import wire
 from . import logs
 from .batches import STACK, apply_groups, check_messages
 from .config import Limits
+from .handoff import Handoff
 from .registry import Registry
 from .sources import SourcePayload, source_samples
 
@@ -74,8 +75,9 @@ class IngestWorker:
     def __init__(self, registry: Registry, limits: Limits,
                  observe_pass: Callable[[float], None] | None = None,
                  after_pass: Callable[[list[Session]], None] | None = None,
-                 stack: int = STACK) -> None:
+                 stack: int = STACK, handoff: Handoff | None = None) -> None:
         self.registry = registry
+        self.handoff = handoff if handoff is not None else Handoff()   # when to yield the GIL
         self.limits = limits
         self.stack = stack                   # sessions per update_many call (stacked_updates)
         self.observe_pass = observe_pass     # told each pass's seconds (latency histogram)
@@ -154,6 +156,7 @@ class IngestWorker:
         at = 0                     # the source being drained; the next when it is empty
         q = self.queue
         map_first = _MAP_FIRST
+        pause = self.handoff.pause
         room = MAX_DRAIN - len(q)
         budget = self.max_pending_bytes - (self.bytes_in - self.bytes_out)
         taken = 0
@@ -163,10 +166,7 @@ class IngestWorker:
         last_yield = time.perf_counter()
         while True:
             if not room & 127:
-                now = time.perf_counter()
-                if now - last_yield > YIELD_EVERY:
-                    time.sleep(0)        # let a waiting query thread take the GIL
-                    last_yield = now
+                last_yield = pause(last_yield, YIELD_EVERY)   # a query in flight: let it run
             if item is None:
                 if at >= len(sources):
                     break
@@ -314,11 +314,9 @@ class IngestWorker:
             self.after_pass(updated)
 
     def _yield(self) -> None:
-        """Let a waiting query thread take the GIL, at most every ``YIELD_EVERY`` seconds."""
-        now = time.perf_counter()
-        if now - self._yielded > YIELD_EVERY:
-            time.sleep(0)
-            self._yielded = now
+        """Let a query handler in flight take the GIL, at most every ``YIELD_EVERY`` seconds
+        (:class:`.Handoff`: no yield, and none of its cost, while no query runs)."""
+        self._yielded = self.handoff.pause(self._yielded, YIELD_EVERY)
 
     def _parse(self, sess: Session, payloads: list[bytes], group: list[wire.Samples]) -> None:
         """``payloads`` of one session's key, checked into ``group`` (:func:`.check_messages`)."""

@@ -40,6 +40,7 @@ from frisch import wire
 
 from . import logs
 from .config import DaemonConfig
+from .handoff import Handoff
 from .prime import batched, pass_chunks, prime
 from .registry import Registry
 from .replies import JSON, MSGPACK, estimate_body, without_stream
@@ -47,16 +48,7 @@ from .session import SLOW_ESTIMATE, Session
 
 PUBLISH_SHARE = 0.2   # at most this fraction of wall time goes to the loop's publications
 LOOP_SPLIT = 4        # the loop looks for due sessions LOOP_SPLIT times per publish_interval
-YIELD_EVERY = 0.0003  # seconds of publishing between GIL yields (query latency)
-
-
-def _yield(last: float) -> float:
-    """Every ``YIELD_EVERY`` seconds let a waiting query thread take the GIL."""
-    now = time.perf_counter()
-    if now - last > YIELD_EVERY:
-        time.sleep(0)
-        return now
-    return last
+YIELD_EVERY = 0.0003  # seconds of publishing between GIL yields while a query runs
 
 
 class Publisher:
@@ -67,8 +59,10 @@ class Publisher:
     A ``publish_interval`` of 0 disables publications: ``start`` does nothing.
     """
 
-    def __init__(self, registry: Registry, config: DaemonConfig) -> None:
+    def __init__(self, registry: Registry, config: DaemonConfig,
+                 handoff: Handoff | None = None) -> None:
         self.registry = registry
+        self.handoff = handoff if handoff is not None else Handoff()   # when to yield the GIL
         self.daemon_id = config.id
         self.enabled = config.publish_interval > 0
         self.interval = (max(config.publish_interval, 1.0 / config.limits.max_publish_rate)
@@ -200,11 +194,12 @@ class Publisher:
             return time.thread_time() - c0
         lag = 0.0
         last_yield = time.perf_counter()
+        pause = self.handoff.pause            # a query in flight: let it take the GIL
         reg = self.registry
         for chunk in pass_chunks(due):
             if self._stop.is_set():
                 break
-            last_yield = _yield(last_yield)
+            last_yield = pause(last_yield, YIELD_EVERY)
             if len(chunk) > 1:
                 try:
                     prime(chunk)       # one batched solve; the puts below are lookups
@@ -212,7 +207,7 @@ class Publisher:
                     reg.count_error("internal")
                     logs.log("prime_failed", "error", code="internal", message=repr(exc))
             for sess in chunk:
-                last_yield = _yield(last_yield)
+                last_yield = pause(last_yield, YIELD_EVERY)
                 lag = max(lag, self._publish(z, sess, t0, json_wanted))
         self.lag = lag
         self.cycle = time.time() - t0

@@ -28,6 +28,7 @@ from frisch import estimators, wire
 from . import logs
 from .config import DaemonConfig
 from .errors import DaemonError
+from .handoff import Handoff
 from .parameters import flag_param, float_param, int_param, items, param
 from .registry import Registry
 from .replies import (
@@ -62,9 +63,11 @@ class Queries:
 
     def __init__(self, registry: Registry, config: DaemonConfig,
                  status: Callable[[], dict[str, Any]],
-                 observe: Callable[[str, float], None] | None = None) -> None:
+                 observe: Callable[[str, float], None] | None = None,
+                 handoff: Handoff | None = None) -> None:
         self.registry = registry
         self.observe = observe
+        self.handoff = handoff if handoff is not None else Handoff()   # handlers in flight
         self.daemon_id = config.id
         self.prefix = config.prefix
         self.max_payload_bytes = config.limits.max_payload_bytes
@@ -86,16 +89,18 @@ class Queries:
 
     def _timed(self, channel: str, handler: Callable[[zenoh.Query], None]
                ) -> Callable[[zenoh.Query], None]:
+        """``handler`` counted in flight (:class:`.Handoff`) and timed (``observe``)."""
         observe = self.observe
-        if observe is None:
-            return handler
+        in_flight = self.handoff.handler
 
         def timed(query: zenoh.Query) -> None:
-            t0 = time.perf_counter()
-            try:
-                handler(query)
-            finally:
-                observe(channel, time.perf_counter() - t0)
+            with in_flight():
+                t0 = time.perf_counter()
+                try:
+                    handler(query)
+                finally:
+                    if observe is not None:
+                        observe(channel, time.perf_counter() - t0)
         return timed
 
     def undeclare(self) -> None:

@@ -1,0 +1,67 @@
+"""When the daemon's long loops give the GIL away: only while a query handler runs.
+
+The ingest worker and the publication passes hold the GIL for long stretches
+of small numpy calls. A query handler that wants the GIL meanwhile gets it
+in two ways: CPython's forced switch after ``switch_interval`` (0.5 ms in the
+daemon), and a voluntary ``time.sleep(0)`` of the loop, which releases the
+GIL long enough (~60-130 µs here, Linux timer slack) for the waiting thread
+to wake and take it. A handler takes the GIL several times (each ``reply``
+gives it back), so the voluntary yields are what keep a query's latency
+near the network's.
+
+But a yield costs its ~60-130 µs whether or not anybody waits. Measured
+2026-12-17 on a pass of 18 000 one-row messages into 200 ``bbrf`` sessions,
+with no query at all: 247 yields took 17 ms of a 100 ms pass, and the
+publication pass slept ~65 µs per published session. So the loops yield
+every ``YIELD_EVERY`` of their work (100 µs for ingest, 300 µs for
+publications) only while :meth:`Handoff.waiting` says a handler is in
+flight: one that entered (it holds or waits for the GIL, between its zenoh
+calls) and has not returned. While none is, they yield every
+``IDLE_EVERY`` (1 ms), so that a query that has not yet run a line of Python,
+and so cannot be counted, still gets the GIL within about that. (It cannot
+count on the forced switch alone: a loop that releases and retakes the GIL in
+its zenoh and lock calls resets the waiter's timeout each time, and queries
+starved without yields: p99 18.6 ms, issue 12's records.)
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+IDLE_EVERY = 0.001     # seconds of a loop's work between yields while no handler is in flight
+
+
+class Handoff:
+    """Which query handlers are in flight, for the loops that decide to yield the GIL."""
+
+    def __init__(self) -> None:
+        # thread idents of the handlers running now; set.add and set.discard are one
+        # C call each under the GIL, so handlers on several threads need no lock
+        self._active: set[int] = set()
+
+    @contextmanager
+    def handler(self) -> Iterator[None]:
+        """Around one query handler: counted in flight until it returns or raises."""
+        ident = threading.get_ident()
+        self._active.add(ident)
+        try:
+            yield
+        finally:
+            self._active.discard(ident)
+
+    def waiting(self) -> bool:
+        """Whether a handler is in flight (and may be waiting for the GIL)."""
+        return bool(self._active)
+
+    def pause(self, last: float, every: float) -> float:
+        """Yield the GIL (``time.sleep(0)``) if ``every`` seconds passed since ``last`` (a
+        ``perf_counter``) while a handler is in flight, or ``IDLE_EVERY`` while none is;
+        returns the new ``last``."""
+        now = time.perf_counter()
+        if now - last > (every if self._active else IDLE_EVERY):
+            time.sleep(0)
+            return now
+        return last
