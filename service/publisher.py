@@ -76,6 +76,9 @@ class Publisher:
         self._pass_lock = threading.Lock()                # one publication pass at a time
         self._json_gate: zenoh.Publisher | None = None       # <prefix>/**/@estimate/json
         self._json: dict[str, zenoh.Publisher] = {}         # session name -> its publisher
+        # session name -> its declared @estimate publisher: a put through one costs ~1 µs,
+        # a session put ~10 µs in the daemon's session (it matches the local entities)
+        self._pubs: dict[str, zenoh.Publisher] = {}
         self.json_publications = 0
 
     def start(self, z: zenoh.Session) -> None:
@@ -96,6 +99,7 @@ class Publisher:
         with self._pass_lock:
             self._z = None                      # publish_changed is a no-op from here
         self._close_json()
+        self._prune(set())
         if self._json_gate is not None:
             gate, self._json_gate = self._json_gate, None
             try:
@@ -110,6 +114,21 @@ class Publisher:
                 pub.undeclare()
             except Exception:
                 pass
+
+    def _prune(self, names: set[str]) -> None:
+        """Undeclare the ``@estimate`` publishers of sessions not in ``names`` (gone)."""
+        for name in [n for n in self._pubs if n not in names]:
+            try:
+                self._pubs.pop(name).undeclare()
+            except Exception:
+                pass
+
+    def _estimate_publisher(self, z: zenoh.Session, sess_name: str, key: zenoh.KeyExpr
+                            ) -> zenoh.Publisher:
+        pub = self._pubs.get(sess_name)
+        if pub is None:
+            pub = self._pubs[sess_name] = z.declare_publisher(key, encoding=MSGPACK)
+        return pub
 
     def _json_publisher(self, z: zenoh.Session, sess_name: str, key: zenoh.KeyExpr
                         ) -> zenoh.Publisher:
@@ -134,7 +153,7 @@ class Publisher:
             payload = zenoh.ZBytes(wire.encode(body))
             sess.reply_cache = (tag, payload, time.monotonic())
             key = reg.keyexpr(sess, "estimate")
-            z.put(key, payload, encoding=MSGPACK)
+            self._estimate_publisher(z, sess.name, key).put(payload)
             reg.counters["publications"] += 1
             if json_wanted:
                 jpub = self._json_publisher(z, sess.name, key)
@@ -224,6 +243,8 @@ class Publisher:
             with self._pass_lock:
                 if len(self._json) > len(sessions):
                     self._close_json()          # sessions went away
+                if len(self._pubs) > len(sessions):
+                    self._prune({s.name for s in sessions})
                 cpu = self._pass(z, sessions)
             # budget: this loop's passes take at most PUBLISH_SHARE of the daemon's time.
             # The pass's CPU time counts, not its wall time: under ingest a pass's wall

@@ -289,3 +289,36 @@ def test_a_source_created_by_selector_survives_a_restart(tmp_path):
         client.create("rs/ref", "bbrf", **CONFIG)
         client.feed("rs/ref", rows)
         assert_close(_core(client.estimate("rs/x")), _core(client.estimate("rs/ref")))
+
+
+def test_publications_survive_a_delete_and_a_recreate_of_the_same_name(live):
+    """Each session publishes through a declared zenoh publisher, kept by name: a session
+    deleted and created again under its name publishes its new stream, with its encoding."""
+    proc, client = live
+    got: queue.Queue = queue.Queue()
+    with _plain_session(proc.endpoint) as z:
+        sub = z.declare_subscriber(
+            "frisch/pubs/*/@estimate",
+            lambda s: got.put((str(s.encoding), msgpack.unpackb(s.payload.to_bytes()))))
+        time.sleep(0.3)                         # the subscription reaches the daemon
+
+        def samples_seen(n: int) -> int:
+            deadline = time.monotonic() + 10
+            last = -1
+            while time.monotonic() < deadline and last != n:
+                try:
+                    encoding, body = got.get(timeout=0.5)
+                except queue.Empty:
+                    continue
+                assert encoding == "application/msgpack;frisch/v1"
+                last = body["estimate"]["samples"]
+            return last
+
+        client.create("pubs/x", "bbrf", **CONFIG)
+        client.feed("pubs/x", _rows(100, 4))
+        assert samples_seen(100) == 100
+        client.delete("pubs/x")
+        client.create("pubs/x", "bbrf", **CONFIG)
+        client.feed("pubs/x", _rows(40, 5))
+        assert samples_seen(40) == 40             # the new stream, not the old one's 100
+        sub.undeclare()
