@@ -49,6 +49,13 @@ from .session import SLOW_ESTIMATE, Session
 PUBLISH_SHARE = 0.2   # at most this fraction of wall time goes to the loop's publications
 LOOP_SPLIT = 4        # the loop looks for due sessions LOOP_SPLIT times per publish_interval
 YIELD_EVERY = 0.0003  # seconds of publishing between GIL yields while a query runs
+# Declared @estimate publishers: a put through one costs ~1 µs, a session put ~10 µs in the
+# daemon's session. But zenoh's declaration cost grows with the publishers already declared
+# (66 µs each for the first 1 000, 550 µs at 5 000, measured 2026-12-17), so at most
+# MAX_DECLARED sessions get one, at most DECLARE_PER_PASS new ones per pass; the others put.
+MAX_DECLARED = 1024
+DECLARE_PER_PASS = 32
+PRUNE_EVERY = 100     # loops (~2.5 s at the default interval) between looks for deleted sessions
 
 
 class Publisher:
@@ -76,9 +83,9 @@ class Publisher:
         self._pass_lock = threading.Lock()                # one publication pass at a time
         self._json_gate: zenoh.Publisher | None = None       # <prefix>/**/@estimate/json
         self._json: dict[str, zenoh.Publisher] = {}         # session name -> its publisher
-        # session name -> its declared @estimate publisher: a put through one costs ~1 µs,
-        # a session put ~10 µs in the daemon's session (it matches the local entities)
+        # session name -> its declared @estimate publisher (MAX_DECLARED, DECLARE_PER_PASS)
         self._pubs: dict[str, zenoh.Publisher] = {}
+        self._declarable = 0                  # declarations this pass may still make
         self.json_publications = 0
 
     def start(self, z: zenoh.Session) -> None:
@@ -123,12 +130,18 @@ class Publisher:
             except Exception:
                 pass
 
-    def _estimate_publisher(self, z: zenoh.Session, sess_name: str, key: zenoh.KeyExpr
-                            ) -> zenoh.Publisher:
+    def _put(self, z: zenoh.Session, sess_name: str, key: zenoh.KeyExpr,
+             payload: zenoh.ZBytes) -> None:
+        """``payload`` on ``key``: through the session's declared publisher, declared now if
+        the bounds allow (else a session put, the same sample for subscribers)."""
         pub = self._pubs.get(sess_name)
-        if pub is None:
+        if pub is None and self._declarable > 0 and len(self._pubs) < MAX_DECLARED:
+            self._declarable -= 1
             pub = self._pubs[sess_name] = z.declare_publisher(key, encoding=MSGPACK)
-        return pub
+        if pub is not None:
+            pub.put(payload)
+        else:
+            z.put(key, payload, encoding=MSGPACK)
 
     def _json_publisher(self, z: zenoh.Session, sess_name: str, key: zenoh.KeyExpr
                         ) -> zenoh.Publisher:
@@ -153,7 +166,7 @@ class Publisher:
             payload = zenoh.ZBytes(wire.encode(body))
             sess.reply_cache = (tag, payload, time.monotonic())
             key = reg.keyexpr(sess, "estimate")
-            self._estimate_publisher(z, sess.name, key).put(payload)
+            self._put(z, sess.name, key, payload)
             reg.counters["publications"] += 1
             if json_wanted:
                 jpub = self._json_publisher(z, sess.name, key)
@@ -212,6 +225,7 @@ class Publisher:
         if not due:
             return time.thread_time() - c0
         lag = 0.0
+        self._declarable = DECLARE_PER_PASS
         last_yield = time.perf_counter()
         pause = self.handoff.pause            # a query in flight: let it take the GIL
         reg = self.registry
@@ -238,13 +252,15 @@ class Publisher:
         interval = self.interval
         wait = interval / LOOP_SPLIT
         stop = self._stop
+        loops = 0
         while not stop.wait(wait):
             sessions = reg.sessions()
             with self._pass_lock:
                 if len(self._json) > len(sessions):
                     self._close_json()          # sessions went away
-                if len(self._pubs) > len(sessions):
-                    self._prune({s.name for s in sessions})
+                loops += 1
+                if len(self._pubs) > len(sessions) or not loops % PRUNE_EVERY:
+                    self._prune({s.name for s in sessions})     # deleted sessions' publishers
                 cpu = self._pass(z, sessions)
             # budget: this loop's passes take at most PUBLISH_SHARE of the daemon's time.
             # The pass's CPU time counts, not its wall time: under ingest a pass's wall

@@ -92,3 +92,45 @@ def test_an_ingest_pass_publishes_cheap_sessions_and_leaves_slow_ones_to_the_thr
                       and untimed.published_version == untimed.version)
     finally:
         d.stop()
+
+
+def test_declared_estimate_publishers_are_bounded_and_every_session_still_publishes(
+        monkeypatch):
+    """Past MAX_DECLARED (and DECLARE_PER_PASS new ones a pass) a session publishes by a
+    session put: subscribers get the same samples; a deleted session's publisher goes."""
+    from frisch.service import publisher as publisher_module
+    monkeypatch.setattr(publisher_module, "MAX_DECLARED", 3)
+    monkeypatch.setattr(publisher_module, "DECLARE_PER_PASS", 2)
+    monkeypatch.setattr(publisher_module, "PRUNE_EVERY", 1)
+    port = free_port()
+    d = Daemon(DaemonConfig(id="pub-bound", listen=[endpoint(port)],
+                            publish_interval=0.02)).start()
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint(port)]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    names = [f"b/s{i}" for i in range(5)]
+    rows = estimators.get("bbrf").simulate({"n": 3, "m": 20}, 40, np.random.default_rng(7))
+    try:
+        with zenoh.open(conf) as z:
+            got: dict[str, str] = {}
+            sub = z.declare_subscriber("frisch/b/*/@estimate", lambda s: got.setdefault(
+                str(s.key_expr), str(s.encoding)))
+            time.sleep(0.3)
+            for name in names:
+                d.registry.add(name, "bbrf", {"n": 3, "m": 20})
+            d.ingest.process([(f"frisch/{n}/@samples", wire.encode_samples(rows))
+                              for n in names])        # one pass publishes all five
+            assert _until(lambda: len(got) == 5)
+            assert set(got.values()) == {wire.MSGPACK_ENCODING}
+            assert len(d.publisher._pubs) == 2       # this pass could declare two
+            d.ingest.process([(f"frisch/{n}/@samples", wire.encode_samples(rows))
+                              for n in names])
+            assert _until(lambda: len(d.publisher._pubs) == 3)   # and never past three
+            declared = sorted(d.publisher._pubs)
+            d.registry.remove(declared[0])
+            assert _until(lambda: declared[0] not in d.publisher._pubs)
+            sub.undeclare()
+    finally:
+        d.stop()
+    assert d.publisher._pubs == {}
