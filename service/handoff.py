@@ -32,6 +32,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 IDLE_EVERY = 0.001     # seconds of a loop's work between yields while no handler is in flight
+URGENT_WAIT = 0.02     # seconds a loop waits at most for an urgent handler (then works as long)
 
 
 class Handoff:
@@ -41,6 +42,10 @@ class Handoff:
         # thread idents of the handlers running now; set.add and set.discard are one
         # C call each under the GIL, so handlers on several threads need no lock
         self._active: set[int] = set()
+        self._urgent: set[int] = set()          # of those, the ones in an urgent stretch
+        self._calm = threading.Event()          # set while no handler is urgent
+        self._calm.set()
+        self._next_wait: dict[int, float] = {}  # loop thread -> when it may wait again
 
     @contextmanager
     def handler(self) -> Iterator[None]:
@@ -52,6 +57,20 @@ class Handoff:
         finally:
             self._active.discard(ident)
 
+    @contextmanager
+    def urgent(self) -> Iterator[None]:
+        """Around a handler's long stretch of GIL work (a wildcard's solves and replies):
+        the loops wait for it at their next pause, up to ``URGENT_WAIT``."""
+        ident = threading.get_ident()
+        self._urgent.add(ident)
+        self._calm.clear()
+        try:
+            yield
+        finally:
+            self._urgent.discard(ident)
+            if not self._urgent:
+                self._calm.set()
+
     def waiting(self) -> bool:
         """Whether a handler is in flight (and may be waiting for the GIL)."""
         return bool(self._active)
@@ -61,6 +80,16 @@ class Handoff:
         ``perf_counter``) while a handler is in flight, or ``IDLE_EVERY`` while none is;
         returns the new ``last``."""
         now = time.perf_counter()
+        if self._urgent:
+            me = threading.get_ident()
+            if now >= self._next_wait.get(me, 0.0):
+                # an urgent handler runs: wait for it (the GIL is free meanwhile), at most
+                # URGENT_WAIT, then work at least as long before waiting again, so that
+                # wildcard polls can take at most about half of a loop's time
+                self._calm.wait(URGENT_WAIT)
+                end = time.perf_counter()
+                self._next_wait[me] = end + (end - now)
+                return end
         if now - last > (every if self._active else IDLE_EVERY):
             time.sleep(0)
             return now

@@ -19,6 +19,7 @@ import json
 import time
 import traceback
 from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
 from typing import Any
 
 import zenoh
@@ -127,21 +128,24 @@ class Queries:
                         raise DaemonError("bad_parameter", "bundle does not take history")
                     matched = reg.matching(key, "estimate")
                     if matched:        # one reply for all, on the query's own key expression
-                        solve_stale(matched, max_age)
-                        payload, enc = estimate_bundle(matched, self.daemon_id, max_age, fmt)
-                        query.reply(query.key_expr, payload, encoding=enc)
+                        with self._stretch(matched):
+                            solve_stale(matched, max_age)
+                            payload, enc = estimate_bundle(matched, self.daemon_id, max_age,
+                                                           fmt)
+                            query.reply(query.key_expr, payload, encoding=enc)
                     return
                 matched = reg.matching(key, "estimate")
-                if len(matched) > 1 and not history:
-                    solve_stale(matched, max_age)
-                # every reply is built before the first is sent: each send gives the GIL
-                # back, and samples applied meanwhile would make the next sessions stale
-                # again (one estimate() each); the replies are one cut of the sessions
-                replies = [(reg.keyexpr(sess, "estimate"),
-                            *self._estimate_reply(sess, history, max_age, fmt))
-                           for sess in matched]
-                for keyexpr, payload, enc in replies:
-                    query.reply(keyexpr, payload, encoding=enc)
+                with self._stretch(matched):
+                    if len(matched) > 1 and not history:
+                        solve_stale(matched, max_age)
+                    # every reply is built before the first is sent: each send gives the GIL
+                    # back, and samples applied meanwhile would make the next sessions stale
+                    # again (one estimate() each); the replies are one cut of the sessions
+                    replies = [(reg.keyexpr(sess, "estimate"),
+                                *self._estimate_reply(sess, history, max_age, fmt))
+                               for sess in matched]
+                    for keyexpr, payload, enc in replies:
+                        query.reply(keyexpr, payload, encoding=enc)
             except (DaemonError, wire.WireError) as exc:
                 self._reply_err(query, exc.code, exc.message)
             except Exception as exc:
@@ -149,6 +153,12 @@ class Queries:
                 logs.log("internal_error", "error", code="internal", message=repr(exc),
                          trace=traceback.format_exc(limit=3))
                 self._reply_err(query, "internal", repr(exc))
+
+    def _stretch(self, matched: list[Session]) -> AbstractContextManager[None]:
+        """Urgent (:meth:`.Handoff.urgent`: ingest and publications wait for it) when the
+        reply covers more than one session: each ``reply`` gives the GIL back, and retaking
+        it against a busy loop cost ~100-300 µs a reply, 1 000 replies 0.3 s."""
+        return self.handoff.urgent() if len(matched) > 1 else nullcontext()
 
     def _estimate_reply(self, sess: Session, history: int, max_age: float, fmt: str
                         ) -> tuple[Any, zenoh.Encoding]:

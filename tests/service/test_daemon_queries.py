@@ -173,3 +173,33 @@ def test_bundle_head_is_readable_without_the_bodies():
     assert head.read_map_header() == 4 and head.unpack() == "count"
     assert head.unpack() == len(NAMES)
     assert wire.decode(payload)["daemon"] == "a-daemon-id-" + "x" * 200
+
+
+class _UrgentProbe(_Query):
+    """Records, at each reply, whether the daemon's loops would wait for this handler."""
+
+    def __init__(self, d: Daemon, key: str, params: str = "") -> None:
+        super().__init__(key, params)
+        self.d = d
+        self.urgent: list[bool] = []
+
+    def reply(self, key: object, payload: object, **kw: object) -> None:
+        self.urgent.append(bool(self.d.queries.handoff._urgent))
+        super().reply(key, payload, **kw)
+
+
+def test_replies_for_many_sessions_are_urgent_and_one_sessions_reply_is_not():
+    """A wildcard's solves and replies make the ingest worker and the publication passes
+    wait at their next pause (each reply gives the GIL back: against a busy loop, 1 000
+    replies took 0.3 s); a one-session query only makes them yield."""
+    d = _daemon()
+    for name in NAMES:
+        _feed(d, name, 40, 0)
+    for params in ("", "bundle=true"):
+        many = _UrgentProbe(d, "frisch/plant/**/@estimate", params)
+        d.queries.on_estimate(many)
+        assert many.urgent and all(many.urgent)
+        one = _UrgentProbe(d, "frisch/plant/a/x/@estimate", params)
+        d.queries.on_estimate(one)
+        assert one.urgent == [False]
+    assert not d.queries.handoff._urgent

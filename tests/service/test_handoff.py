@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import pytest
 
@@ -105,3 +106,84 @@ def test_the_daemons_query_handlers_are_what_the_loops_see() -> None:
     with pytest.raises(ValueError):
         wrapped(object())
     assert seen == [True] and not d.publisher.handoff.waiting()
+
+
+class RecordingCalm:
+    """Stands in for the handoff's event: records each wait, returns at once."""
+
+    def __init__(self, clock: Clock, seconds: float) -> None:
+        self.clock, self.seconds, self.waits = clock, seconds, 0
+
+    def wait(self, timeout: float) -> bool:
+        self.waits += 1
+        self.clock.now += self.seconds          # the loop waited this long
+        return True
+
+    def set(self) -> None:
+        pass
+
+    def clear(self) -> None:
+        pass
+
+
+def test_an_urgent_handler_makes_the_loops_wait_at_most_half_their_time(clock: Clock) -> None:
+    h = Handoff()
+    calm = h._calm = RecordingCalm(clock, 0.005)      # each wait lasts 5 ms
+    with h.handler(), h.urgent():
+        _loop(h, clock, 0.1)                          # 100 ms of work in 10 µs steps
+    # after each 5 ms wait the loop works 5 ms before it may wait again: of the 100 ms,
+    # half waiting, half working
+    assert calm.waits == pytest.approx(0.1 / (2 * 0.005), abs=1)
+    before = calm.waits
+    with h.handler():
+        _loop(h, clock, 0.05)                         # in flight, not urgent: no waits
+    assert calm.waits == before
+
+
+def test_a_loop_at_its_pause_waits_until_the_urgent_handler_is_done(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(handoff_module, "URGENT_WAIT", 10.0)
+    h = Handoff()
+    entered, leave = threading.Event(), threading.Event()
+    order: list[str] = []
+
+    def wildcard() -> None:
+        with h.handler(), h.urgent():
+            entered.set()
+            leave.wait(10)
+            order.append("handler done")
+
+    t = threading.Thread(target=wildcard)
+    t.start()
+    assert entered.wait(10)
+    releaser = threading.Timer(0.2, leave.set)
+    releaser.start()
+    h.pause(0.0, 1e-4)                                # blocks: the handler is urgent
+    order.append("loop resumed")
+    t.join(10)
+    releaser.join(10)
+    assert order == ["handler done", "loop resumed"]
+    assert not h.waiting()
+
+
+def test_a_stuck_urgent_handler_holds_a_loop_for_urgent_wait_only(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(handoff_module, "URGENT_WAIT", 0.05)
+    h = Handoff()
+    stuck = threading.Event()
+
+    def wildcard() -> None:
+        with h.handler(), h.urgent():
+            stuck.wait(10)
+
+    t = threading.Thread(target=wildcard)
+    t.start()
+    try:
+        while not h.waiting():
+            pass
+        t0 = time.perf_counter()
+        h.pause(0.0, 1e-4)
+        assert 0.04 < time.perf_counter() - t0 < 5.0   # it gave up after URGENT_WAIT
+    finally:
+        stuck.set()
+        t.join(10)
