@@ -1,4 +1,4 @@
-"""When the daemon's long loops give the GIL away: only while a query handler runs.
+"""When the daemon's long loops give the GIL away: mostly while a query handler runs.
 
 The ingest worker and the publication passes hold the GIL for long stretches
 of small numpy calls. A query handler that wants the GIL meanwhile gets it
@@ -22,6 +22,15 @@ and so cannot be counted, still gets the GIL within about that. (It cannot
 count on the forced switch alone: a loop that releases and retakes the GIL in
 its zenoh and lock calls resets the waiter's timeout each time, and queries
 starved without yields: p99 18.6 ms, issue 12's records.)
+
+A handler that replies for many sessions (a wildcard, a ``?bundle``) gives the
+GIL back at every ``reply`` and retook it against a busy loop ~100-300 µs
+later each time: 1 000 replies took 0.3 s. Around such a stretch it is
+:meth:`Handoff.urgent`, and the loops, at their next pause, wait for it
+(the GIL is then free) for at most ``URGENT_WAIT``, then work at least as
+long as they waited before they wait again: wildcard polls can take about
+half of their time, no more. ``wildcard-busy`` exact per-session p99 went
+from 346-386 to 256-261 ms (docs/figures.md).
 """
 
 from __future__ import annotations
