@@ -27,14 +27,20 @@ def _until(cond, timeout: float = 10.0) -> bool:
     return False
 
 
-def test_json_publications_only_while_a_subscriber_matches():
+def _started(daemon_id: str) -> tuple[Daemon, zenoh.Config]:
+    """A daemon publishing every 20 ms on a free loopback port, and a client config for it."""
     port = free_port()
-    d = Daemon(DaemonConfig(id="json-pub", listen=[endpoint(port)],
+    d = Daemon(DaemonConfig(id=daemon_id, listen=[endpoint(port)],
                             publish_interval=0.02)).start()
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", json.dumps([endpoint(port)]))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    return d, conf
+
+
+def test_json_publications_only_while_a_subscriber_matches():
+    d, conf = _started("json-pub")
     try:
         d.registry.add("j/x", "bbrf", {"n": 3, "m": 20})
         d.registry.add("j/quiet", "bbrf", {"n": 3, "m": 20})
@@ -102,13 +108,7 @@ def test_declared_estimate_publishers_are_bounded_and_every_session_still_publis
     monkeypatch.setattr(publisher_module, "MAX_DECLARED", 3)
     monkeypatch.setattr(publisher_module, "DECLARE_PER_PASS", 2)
     monkeypatch.setattr(publisher_module, "PRUNE_EVERY", 1)
-    port = free_port()
-    d = Daemon(DaemonConfig(id="pub-bound", listen=[endpoint(port)],
-                            publish_interval=0.02)).start()
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint(port)]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
+    d, conf = _started("pub-bound")
     names = [f"b/s{i}" for i in range(5)]
     rows = estimators.get("bbrf").simulate({"n": 3, "m": 20}, 40, np.random.default_rng(7))
     try:
