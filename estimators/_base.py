@@ -191,14 +191,42 @@ class Estimator:
     def estimate_many(cls, estimators: Sequence[Estimator]) -> list[dict[str, Any]]:
         """``[e.estimate() for e in estimators]``, the same numbers (estimators of ``cls``).
 
-        A kind may override it to solve many sessions of one config in batched
-        numpy calls (``bbrf`` does); the conformance suite checks that both
-        agree for every kind.
+        A kind with a batched solve (one that overrides :meth:`solve_batch`:
+        ``bbrf``) solves them in three steps, each of which a caller may take
+        on its own: :meth:`batch_inputs` of every estimator, one
+        :meth:`solve_batch` over all of them, and :meth:`estimate_solved` of
+        each. The conformance suite checks that both forms agree for every kind.
         """
-        return [e.estimate() for e in estimators]
+        if cls.solve_batch.__func__ is Estimator.solve_batch.__func__:
+            return [e.estimate() for e in estimators]
+        inputs = [e.batch_inputs() for e in estimators]
+        return [e.estimate_solved(i, s)
+                for e, i, s in zip(estimators, inputs, cls.solve_batch(inputs), strict=True)]
 
-    def _finish(self, solve: Callable[[], dict[str, Any]]) -> dict[str, Any]:
-        """``estimate()`` around ``solve`` (the kind's ``_estimate`` or its batched form)."""
+    def batch_inputs(self) -> Any:
+        """What :meth:`solve_batch` needs of the current state: arrays it may read without
+        this estimator (a kind with a batched solve overrides the three methods)."""
+        raise NotImplementedError(f"{self.kind} has no batched solve")
+
+    @classmethod
+    def solve_batch(cls, inputs: Sequence[Any]) -> list[Any]:
+        """The expensive part of many estimates in batched numpy calls, one result per
+        ``batch_inputs()``; it touches no estimator, so it needs no lock on any."""
+        raise NotImplementedError(f"{cls.kind} has no batched solve")
+
+    def estimate_solved(self, inputs: Any, solved: Any) -> dict[str, Any]:
+        """``estimate()``, given ``solve_batch``'s result for ``inputs``; call it with the
+        state that :meth:`batch_inputs` read (a caller that lets samples in between
+        checks that none came)."""
+        raise NotImplementedError(f"{self.kind} has no batched solve")
+
+    def _finish(self, solve: Callable[[], dict[str, Any]], finite: bool = False
+                ) -> dict[str, Any]:
+        """``estimate()`` around ``solve`` (the kind's ``_estimate`` or its batched form).
+
+        ``finite``: the solve's caller has already checked that every number in
+        its plain result is finite (the walk over the tree is then skipped).
+        """
         try:
             est = solve()
         except (ArithmeticError, ValueError) as exc:   # LinAlgError is a ValueError
@@ -209,7 +237,7 @@ class Estimator:
         out.setdefault("ready", True)
         flags = list(out.get("flags", []))
         plain = out if self.plain_estimate else to_plain(out)
-        if not _all_finite(plain):          # rare: find and null the offending values
+        if not (finite and plain is out) and not _all_finite(plain):   # rare: null them
             for path in _non_finite_paths(plain):
                 _set_path(plain, path, None)
                 flags.append(f"non_finite:{path}")

@@ -1,11 +1,15 @@
 """Estimates solved before they are asked for, many sessions per batched call.
 
-A publication pass hands its changed sessions here first. Sessions whose kind
-has a batched solve (``Estimator.estimate_many`` overridden, e.g. ``bbrf``)
-are solved a chunk at a time in one call, the same numbers as
-``estimate()`` (the conformance suite checks it), and the result goes into
-each session's estimate cache, so the pass's ``current_estimate`` calls (and
-any query until the next sample) are lookups.
+A publication pass (and a wildcard query) hands its changed sessions here first.
+Sessions whose kind has a batched solve (``Estimator.solve_batch`` overridden,
+e.g. ``bbrf``) are solved in three steps: each session's
+``batch_inputs()`` is read under its own lock, one ``solve_batch`` call solves
+a whole chunk with no lock held, and each estimate is finished under its own
+lock again, if no sample came in between (else the session stays stale and is
+solved when it is next read). The numbers are those of ``estimate()`` (the
+conformance suite checks it), and the result goes into each session's
+estimate cache, so the pass's ``current_estimate`` calls (and any query until
+the next sample) are lookups.
 """
 
 from __future__ import annotations
@@ -15,20 +19,24 @@ from collections.abc import Sequence
 
 from frisch import estimators
 
-from .session import SLOW_ESTIMATE, Session, holding
+from .session import SLOW_ESTIMATE, Session
 
-CHUNK = 16     # sessions solved per call: bounds how long their locks are held together
+#: sessions per batched solve: the solve's numpy calls cost the same for 16 covariances
+#: as for 64 (~0.6 ms a stack here), and no lock is held through it; a chunk is also
+#: the unit between the publication pass's GIL yields
+CHUNK = 64
+
 
 def overrides(cls: type, method: str) -> bool:
-    """Whether kind class ``cls`` overrides ``Estimator.<method>`` (``estimate_many``,
+    """Whether kind class ``cls`` overrides ``Estimator.<method>`` (``solve_batch``,
     ``update_many``): a batched form of its own rather than one call per estimator."""
     base = getattr(estimators.Estimator, method).__func__
     return getattr(getattr(cls, method), "__func__", base) is not base
 
 
 def batched(cls: type) -> bool:
-    """Whether kind class ``cls`` overrides ``estimate_many`` with a batched solve."""
-    return overrides(cls, "estimate_many")
+    """Whether kind class ``cls`` has a batched solve (overrides ``solve_batch``)."""
+    return overrides(cls, "solve_batch")
 
 
 def pass_chunks(sessions: Sequence[Session]) -> list[list[Session]]:
@@ -60,17 +68,29 @@ def pass_chunks(sessions: Sequence[Session]) -> list[list[Session]]:
 def prime(chunk: Sequence[Session]) -> None:
     """Solve the stale estimates of ``chunk`` (one kind class) in one batched call.
 
-    Every session's lock is held through the call, so each estimate is of one
-    consistent state; the locks are taken in the one order :func:`.holding`
-    gives, as the ingest worker's stacked update takes them, so holding several
-    cannot deadlock.
+    One session lock at a time, never several: each session's inputs are read
+    under its lock, the batched solve runs with no lock held (a query or the
+    ingest worker meanwhile waits for none of them), and each estimate is
+    stored under its lock only if the session's version (and estimator) is still
+    the one its inputs were read at: an estimate is always of one consistent
+    state.
     """
-    with holding(chunk):
-        todo = [s for s in chunk if s.estimate_is_stale()]
-        if not todo:
-            return
-        t0 = time.thread_time()
-        ests = type(todo[0].estimator).estimate_many([s.estimator for s in todo])
-        cost = (time.thread_time() - t0) / len(todo)
-        for sess, est in zip(todo, ests, strict=True):
-            sess.store_estimate(est, cost)
+    taken = []
+    for sess in chunk:
+        with sess.lock:
+            if sess.estimate_is_stale():
+                est = sess.estimator
+                taken.append((sess, est, sess.version, est.batch_inputs()))
+    if not taken:
+        return
+    t0 = time.thread_time()
+    solved = type(taken[0][1]).solve_batch([inputs for *_, inputs in taken])
+    share = (time.thread_time() - t0) / len(taken)
+    for (sess, est, version, inputs), result in zip(taken, solved, strict=True):
+        with sess.lock:
+            if sess.version != version or sess.estimator is not est \
+                    or not sess.estimate_is_stale():
+                continue          # samples came meanwhile: solved when next read
+            t1 = time.thread_time()
+            value = est.estimate_solved(inputs, result)
+            sess.store_estimate(value, share + time.thread_time() - t1)

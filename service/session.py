@@ -121,34 +121,13 @@ class HistoryRing:
 
 
 @contextlib.contextmanager
-def holding(sessions: Iterable[Session]) -> Iterator[None]:
-    """The locks of all of ``sessions``, taken in one global order (``id``), released after.
-
-    The batched solves (a publication pass's, a wildcard query's) hold several
-    session locks at once, on several threads; taking them in one order makes
-    a deadlock between them impossible. The ingest worker's stacked update
-    takes only free locks (:func:`holding_free`) and every other part one
-    session lock at a time.
-    """
-    held: list[threading.Lock] = []
-    try:
-        for sess in sorted(sessions, key=id):
-            sess.lock.acquire()
-            held.append(sess.lock)
-        yield
-    finally:
-        for lock in reversed(held):
-            lock.release()
-
-
-@contextlib.contextmanager
 def holding_free(sessions: Iterable[Session]) -> Iterator[list[Session]]:
     """The locks of those of ``sessions`` that are free now, taken without waiting;
     yields the others (busy), released after.
 
     The ingest worker's stacked update holds these through one ``update_many``
     and never waits for a lock while it holds some: a session whose lock a
-    query or a batched solve holds is left out (and updated on its own after,
+    query or a publication holds is left out (and updated on its own after,
     its one lock taken as usual), so no thread queues behind a chain of locks
     that are each waiting for the GIL.
     """

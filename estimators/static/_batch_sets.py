@@ -15,13 +15,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
 from ._single_set import SMALL_MIN_COND, SMALL_N, FrischSet, frisch_set
 
-__all__ = ["bbrf_estimates", "frisch_sets"]
+__all__ = ["frisch_sets", "solve_sets"]
 
 
 def frisch_sets(covs: np.ndarray, normalize: int) -> list[FrischSet]:
@@ -107,6 +106,7 @@ def _sets(ok: np.ndarray, chol_diag: list, p: list, n: int, normalize: int
     log, exp = math.log, math.exp
     pivs = np.abs(np.stack(piv, axis=-1)).tolist()
     chols = np.stack(chol_diag, axis=-1).tolist()
+    margins, boxes = margin.tolist(), box.tolist()      # the same floats as float(x[k])
     out: list[FrischSet | None] = []
     for k, good in enumerate(ok.tolist()):
         if not good:
@@ -122,36 +122,25 @@ def _sets(ok: np.ndarray, chol_diag: list, p: list, n: int, normalize: int
         if not log_vol < 700.0:
             out.append(None)
             continue
-        mk = float(margin[k])
-        out.append(FrischSet(ok=True, bounded=True, vertices=vertices[k], lower=lower[k],
-                             upper=upper[k], max_noise=max_noise[k],
-                             simplex_volume=exp(log_vol), box_volume=float(box[k]),
-                             maxcor_one=mk > 0.0, maxcor_margin=mk))
+        mk = margins[k]
+        out.append(FrischSet(True, True, vertices[k], lower[k], upper[k], max_noise[k],
+                             exp(log_vol), boxes[k], mk > 0.0, mk))
     return out
 
 
-def bbrf_estimates(ests: Sequence[Any]) -> list[dict[str, Any]]:
-    """``[e.estimate() for e in ests]`` for ``bbrf`` estimators, their sets batched.
-
-    Estimators of one ``(n, normalize, noise_cov)`` share the stacked solves:
-    the Frisch set of each latest window not solved yet (kept in the
-    estimator's per-window cache, as ``estimate()`` keeps it) and of each
-    total covariance. The rest of each estimate is the estimator's own code.
-    """
-    groups: dict[tuple, list[Any]] = {}
-    for e in ests:
-        cfg = e.config
-        groups.setdefault((cfg.n, cfg.normalize, cfg.noise_cov), []).append(e)
-    totals: dict[int, FrischSet] = {}
-    for (_, k, _), group in groups.items():
-        stale = [e for e in group if e._has_last and
-                 (e._last_set is None or e._last_set[0] is not e._last_cov)]
-        if stale:
-            sets = frisch_sets(np.stack([e._last_cov for e in stale]), k)
-            for e, fs in zip(stale, sets, strict=True):
-                e._last_set = (e._last_cov, fs)
-        fed = [e for e in group if e._tot_w > 0]
-        if fed:
-            sets = frisch_sets(np.stack([e._total_cov() for e in fed]), k)
-            totals.update(zip(map(id, fed), sets, strict=True))
-    return [e._finish(lambda e=e: e._estimate(totals.get(id(e)))) for e in ests]
+def solve_sets(inputs: Sequence[tuple[int, np.ndarray | None, np.ndarray | None]]
+               ) -> list[tuple[FrischSet | None, FrischSet | None]]:
+    """``(frisch_set(window), frisch_set(total))`` for every ``(normalize, window, total)``
+    (``BBRF.batch_inputs``; None stays None), in one :func:`frisch_sets` call per
+    normalisation, width and role: covariances of one shape share the stacked solve."""
+    out: list[list[FrischSet | None]] = [[None, None] for _ in inputs]
+    groups: dict[tuple[int, int, int], list[int]] = {}
+    for i, (k, window, total) in enumerate(inputs):
+        for role, cov in ((0, window), (1, total)):
+            if cov is not None:
+                groups.setdefault((role, k, cov.shape[-1]), []).append(i)
+    for (role, k, _), members in groups.items():
+        sets = frisch_sets(np.stack([inputs[i][1 + role] for i in members]), k)
+        for i, fs in zip(members, sets, strict=True):
+            out[i][role] = fs
+    return [(w, t) for w, t in out]

@@ -17,7 +17,7 @@ import numpy as np
 from .._base import Config, Estimator
 from .._errors import ConfigError, RowsError
 from .._validate import check_bool, check_choice, check_float, check_int
-from ._batch_sets import bbrf_estimates
+from ._batch_sets import solve_sets
 from ._common import (
     MAX_ABS,
     _check_noise_cov,
@@ -26,7 +26,7 @@ from ._common import (
     _field,
     _noise_matrix,
 )
-from ._frisch_set import box_volume, window_boxes
+from ._frisch_set import SMALL_BOX, box_volume, window_boxes
 from ._moments import _moments_update
 from ._p2_quantile import _p2_feed, _p2_init, _p2_value
 from ._paper import bbrf_paper_rows, paper_noise_variances
@@ -292,10 +292,29 @@ class BBRF(Estimator):
         cov = self._tot_scatter / self._tot_w
         return cov if self._noise is None else cov + self._noise
 
+    def batch_inputs(self) -> tuple[int, np.ndarray | None, np.ndarray | None]:
+        """``(normalize, latest window covariance, total covariance)``; the window is
+        None when its Frisch set is already cached, the total when no row came yet."""
+        cached = self._last_set
+        window = (self._last_cov if self._has_last and
+                  (cached is None or cached[0] is not self._last_cov) else None)
+        return (self.config.normalize, window,
+                self._total_cov() if self._tot_w > 0 else None)
+
     @classmethod
-    def estimate_many(cls, estimators: Sequence[Estimator]) -> list[dict[str, Any]]:
-        """The Frisch sets of all in a few numpy calls (``_batch_sets``), same numbers."""
-        return bbrf_estimates(estimators)
+    def solve_batch(cls, inputs: Sequence[tuple]) -> list[tuple[Any, Any]]:
+        """The Frisch sets [eq. 5-8] of every window and total covariance in ``inputs``,
+        stacked per shape (:func:`solve_sets`): ``(window set, total set)`` per input."""
+        return solve_sets(inputs)
+
+    def estimate_solved(self, inputs: tuple, solved: tuple[Any, Any]) -> dict[str, Any]:
+        window, total = solved
+        if window is not None and inputs[1] is self._last_cov:
+            self._last_set = (self._last_cov, window)     # estimate()'s per-window cache
+        ready = self.ready_estimate(total) if total is not None else None
+        if ready is None:
+            return self._finish(lambda: self._estimate(total))
+        return self._finish(lambda: ready[0], finite=ready[1])
 
     @classmethod
     def update_many(cls, estimators: Sequence[Estimator], batches: Sequence[Any],
@@ -304,6 +323,72 @@ class BBRF(Estimator):
         return update_many(estimators, batches, refused)
 
     def _estimate(self, total: Any = None) -> dict[str, Any]:
+        ready = self.ready_estimate(total)
+        return ready[0] if ready is not None else self._general_estimate(total)
+
+    def ready_estimate(self, total: Any = None) -> tuple[dict[str, Any], bool] | None:
+        """The estimate of the common state, built on Python floats; None for the rest.
+
+        The common state: the strict intersection over every window [eq. 11-12],
+        at least one accepted window, and bounded Frisch sets of the latest window
+        and of the total covariance (``total``, solved here when None). Then the
+        dict is :meth:`_general_estimate`'s, key for key and bit for bit (a test
+        compares both on every state of the conformance streams), without its
+        numpy calls: the publication passes build one per changed session. The
+        flag says whether every number in it is finite (one sum of all of them:
+        a NaN or an Inf makes it non-finite; an overflow only sends
+        :meth:`Estimator._finish` to its exact check).
+        """
+        cfg = self.config
+        if (not self._windows or not self._has_last or self._tot_w <= 0
+                or cfg.intersection != "strict" or cfg.expiry or cfg.n - 1 > SMALL_BOX):
+            return None
+        fs = self._window_set()
+        if not fs.bounded:
+            return None
+        tot = frisch_set(self._total_cov(), cfg.normalize) if total is None else total
+        if not (tot.ok and tot.bounded):
+            return None
+        lo, hi = self._gamma.tolist(), self._mu.tolist()
+        empty_coords = [i for i, (a, b) in enumerate(zip(lo, hi, strict=True)) if a > b]
+        center = [0.5 * (a + b) for a, b in zip(lo, hi, strict=True)]
+        volume = 1.0                       # box_volume's small-box product [eq. 15]
+        for a, b in zip(lo, hi, strict=True):
+            volume *= max(b - a, 0.0)
+        vertices = fs.vertices.tolist()
+        max_noise = fs.max_noise.tolist()
+        w_lo, w_hi = fs.lower.tolist(), fs.upper.tolist()
+        margin = float(fs.maxcor_margin)
+        k = cfg.normalize
+        out: dict[str, Any] = {
+            "n": cfg.n, "m": cfg.m, "window": cfg.window, "intersection": cfg.intersection,
+            "normalize": k, "coefficients": [i for i in range(cfg.n) if i != k],
+            "windows": int(self._windows), "windows_rejected": int(self._rejected),
+            "windows_degenerate": int(self._degenerate),
+            "pending_rows": int(self._buf.shape[0]) if cfg.window == "block" else 0,
+            "lower": lo, "upper": hi, "center": center, "box_volume": volume,
+            "empty": bool(empty_coords), "empty_coords": empty_coords,
+            "simplex_volume": fs.simplex_volume, "vertices": vertices,
+            "maxcor_one": bool(fs.maxcor_one), "maxcor_margin": margin,
+            "max_noise_variances": max_noise, "window_lower": w_lo, "window_upper": w_hi,
+            "window_box_volume": fs.box_volume, "total_simplex_volume": tot.simplex_volume,
+            "total_box_volume": tot.box_volume, "total_maxcor_one": tot.maxcor_one,
+            "ready": True,
+        }
+        flags = []
+        if not fs.maxcor_one:
+            flags.append("maxcor_not_one")
+        if empty_coords:
+            flags.append("empty_box")
+        if flags:
+            out["flags"] = flags
+        total_sum = (sum(lo) + sum(hi) + sum(center) + volume + fs.simplex_volume
+                     + sum(map(sum, vertices)) + margin + sum(max_noise) + sum(w_lo)
+                     + sum(w_hi) + fs.box_volume + tot.simplex_volume + tot.box_volume)
+        return out, total_sum - total_sum == 0.0
+
+    def _general_estimate(self, total: Any = None) -> dict[str, Any]:
+        """Every state (:meth:`ready_estimate` covers the common one, the same way)."""
         cfg = self.config
         n, k = cfg.n, cfg.normalize
         flags: list[str] = []
