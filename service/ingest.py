@@ -49,6 +49,11 @@ MAX_DRAIN = 20_000          # messages taken per pass: bounds the latency of a p
 SMALL_PASS = 1000           # fewer queued than this: wait (up to MAX_WAIT) for more
 MAX_WAIT = 0.005            # seconds a pass may be delayed to gather a bigger batch
 YIELD_EVERY = 0.0001        # seconds of work in a pass between GIL yields (query latency)
+#: a pass hands the sessions it updated to ``after_pass`` (the publications) every this
+#: many, not once at its end: at most this many sessions wait with new samples and no
+#: solved estimate (an exact query of many sessions solves those itself), and the first
+#: sessions of a long pass are published without waiting for the rest
+PUBLISH_EVERY = 128
 SOURCE_SHARE = 1000         # source messages a pass may take beyond a full @samples share
 SOURCE_SHARE_BYTES = 1 << 20
 _MAP_FIRST = wire.MSGPACK_MAP_FIRST_BYTES
@@ -81,7 +86,8 @@ class IngestWorker:
         self.limits = limits
         self.stack = stack                   # sessions per update_many call (stacked_updates)
         self.observe_pass = observe_pass     # told each pass's seconds (latency histogram)
-        self.after_pass = after_pass         # told the sessions a pass updated (publications)
+        self.after_pass = after_pass         # told the sessions a pass updated (publications),
+        #                                      PUBLISH_EVERY at a time
         self.queue: collections.deque = collections.deque()
         self._wake = threading.Event()   # set by stop()
         self._stop = threading.Event()
@@ -301,17 +307,20 @@ class IngestWorker:
             self._from_source(payload, groups)
         counters = reg.counters
         count_error = reg.count_error
-        updated: list[Session] = []
-        for sess, accepted, failures in apply_groups(groups, self._yield, self.stack):
-            counters["samples"] += accepted
-            if accepted:
-                updated.append(sess)
-            for code, count, rows in failures:
-                count_error(code, count)
-                logs.log("bad_samples", "warn", limit_key=(sess.name, code), session=sess.name,
-                         code=code, rows=rows, messages=count)
-        if updated and self.after_pass is not None:
-            self.after_pass(updated)
+        items = list(groups.items())
+        for start in range(0, len(items), PUBLISH_EVERY):
+            updated: list[Session] = []
+            part = dict(items[start:start + PUBLISH_EVERY])
+            for sess, accepted, failures in apply_groups(part, self._yield, self.stack):
+                counters["samples"] += accepted
+                if accepted:
+                    updated.append(sess)
+                for code, count, rows in failures:
+                    count_error(code, count)
+                    logs.log("bad_samples", "warn", limit_key=(sess.name, code),
+                             session=sess.name, code=code, rows=rows, messages=count)
+            if updated and self.after_pass is not None:
+                self.after_pass(updated)
 
     def _yield(self) -> None:
         """Let a query handler in flight take the GIL, at most every ``YIELD_EVERY`` seconds

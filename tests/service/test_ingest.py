@@ -7,6 +7,7 @@ import numpy as np
 from frisch import estimators, wire
 from frisch.estimators.checks import assert_close, assert_same_state
 from frisch.service import Daemon, DaemonConfig
+from frisch.service.ingest import PUBLISH_EVERY
 from tests.e2e_support import running_daemon
 
 KEY = "frisch/g/x/@samples"
@@ -195,3 +196,25 @@ def test_a_pass_over_many_sessions_equals_one_pass_per_session(monkeypatch):
     assert one.registry.get("s/3").errors == {"non_finite": 1}
     assert one.registry.get("s/8").errors == {"bad_width": 1}
     assert one.registry.counters == each.registry.counters
+
+
+def test_a_long_pass_is_published_a_slice_of_sessions_at_a_time():
+    """``after_pass`` gets the sessions a pass updated ``PUBLISH_EVERY`` at a time, each
+    slice as soon as it is updated (the later sessions still untouched), so at most that
+    many wait with new samples and no publication."""
+    d = Daemon(DaemonConfig(listen=[], id="ingest-slices"))
+    count = 2 * PUBLISH_EVERY + 5
+    for i in range(count):
+        d.registry.add(f"s/{i}", "bbrf", {"n": 3, "m": 20})
+    rows = _rows(25, 3)
+    seen: list[tuple[int, int]] = []
+
+    def after_pass(updated):
+        later = [d.registry.get(f"s/{i}").version for i in range(count)]
+        seen.append((len(updated), sum(v > 0 for v in later)))
+
+    d.ingest.after_pass = after_pass
+    d.ingest.process([(f"frisch/s/{i}/@samples", wire.encode_samples(rows, pub="p", seq=0))
+                      for i in range(count)])
+    assert seen == [(PUBLISH_EVERY, PUBLISH_EVERY), (PUBLISH_EVERY, 2 * PUBLISH_EVERY),
+                    (5, count)]
