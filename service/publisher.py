@@ -5,10 +5,10 @@ A session is published when it changed since its last publication, at most every
 less often, so that its solve takes at most ~10% of the time between its
 publications. Publication passes run in two places, one at a time:
 
-* at the end of each ingest pass (:meth:`Publisher.publish_changed`, called by
-  the ingest worker with the sessions it updated), so new samples reach the
-  monitors within about one ingest pass, and the fresh reply is in the cache
-  before the next exact query asks;
+* within each ingest pass (:meth:`Publisher.publish_changed`, called by the
+  ingest worker with the sessions it updated, ``PUBLISH_EVERY`` at a time), so
+  new samples reach the monitors within about one ingest pass, and the fresh
+  reply is in the cache before the next exact query asks;
 * in the publisher's own thread, ``LOOP_SPLIT`` times per ``publish_interval``,
   for the sessions no ingest pass published (throttled at the time, or changed
   by a reset or a restore). These passes take at most ``PUBLISH_SHARE`` of the
@@ -182,7 +182,7 @@ class Publisher:
         return 0.0
 
     def publish_changed(self, sessions: Sequence[Session]) -> None:
-        """Publish those of ``sessions`` that are due, now (the ingest worker's pass end).
+        """Publish those of ``sessions`` that are due, now (within the ingest worker's pass).
 
         Due: changed since their last publication, and last published at least
         ``publish_interval`` ago (and ``10 x`` their solve time). Only sessions
