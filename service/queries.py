@@ -40,9 +40,8 @@ from .replies import (
     encode_body,
     estimate_body,
     estimate_bundle,
-    estimate_payload,
+    estimate_payloads,
     session_config,
-    solve_stale,
 )
 from .session import Session
 from .sources import split_source
@@ -129,22 +128,22 @@ class Queries:
                     matched = reg.matching(key, "estimate")
                     if matched:        # one reply for all, on the query's own key expression
                         with self._stretch(matched):
-                            solve_stale(matched, max_age)
                             payload, enc = estimate_bundle(matched, self.daemon_id, max_age,
                                                            fmt)
                             query.reply(query.key_expr, payload, encoding=enc)
                     return
                 matched = reg.matching(key, "estimate")
                 with self._stretch(matched):
-                    if len(matched) > 1 and not history:
-                        solve_stale(matched, max_age)
-                    # every reply is built before the first is sent: each send gives the GIL
-                    # back, and samples applied meanwhile would make the next sessions stale
-                    # again (one estimate() each); the replies are one cut of the sessions
-                    replies = [(reg.keyexpr(sess, "estimate"),
-                                *self._estimate_reply(sess, history, max_age, fmt))
-                               for sess in matched]
-                    for keyexpr, payload, enc in replies:
+                    # every reply is built before the first is sent (estimate_payloads)
+                    keys = reg.keyexprs(matched, "estimate")
+                    if history:
+                        replies = [encode_body(estimate_body(s, self.daemon_id, history), fmt)
+                                   for s in matched]
+                    else:
+                        payloads = estimate_payloads(matched, self.daemon_id, max_age)
+                        replies = ([(as_json(p), JSON) for p in payloads] if fmt == "json"
+                                   else [(p, MSGPACK) for p in payloads])
+                    for keyexpr, (payload, enc) in zip(keys, replies, strict=True):
                         query.reply(keyexpr, payload, encoding=enc)
             except (DaemonError, wire.WireError) as exc:
                 self._reply_err(query, exc.code, exc.message)
@@ -159,15 +158,6 @@ class Queries:
         reply covers more than one session: each ``reply`` gives the GIL back, and retaking
         it against a busy loop cost ~100-300 µs a reply, 1 000 replies 0.3 s."""
         return self.handoff.urgent() if len(matched) > 1 else nullcontext()
-
-    def _estimate_reply(self, sess: Session, history: int, max_age: float, fmt: str
-                        ) -> tuple[Any, zenoh.Encoding]:
-        """One session's ``@estimate`` reply payload and encoding."""
-        if history:
-            return encode_body(estimate_body(sess, self.daemon_id, history=history), fmt)
-        if fmt == "json":
-            return as_json(estimate_payload(sess, self.daemon_id, max_age)), JSON
-        return estimate_payload(sess, self.daemon_id, max_age), MSGPACK
 
     def on_create(self, query: zenoh.Query) -> None:
         self._guarded(query, self._create)

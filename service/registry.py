@@ -261,6 +261,14 @@ class Registry:
                 self._match_cache[(key_expr, channel)] = (generation, out)
         return out
 
+    def keyexprs(self, sessions: Sequence[Session], channel: str) -> list[zenoh.KeyExpr]:
+        """:meth:`keyexpr` of each of ``sessions`` (a wildcard's reply keys)."""
+        out = []
+        for sess in sessions:
+            ke = sess.keyexprs.get(channel)
+            out.append(ke if ke is not None else self.keyexpr(sess, channel))
+        return out
+
     def keyexpr(self, sess: Session, channel: str) -> zenoh.KeyExpr:
         """``<prefix>/<name>/@<channel>`` as a zenoh key expression, built once per session."""
         ke = sess.keyexprs.get(channel)

@@ -73,25 +73,41 @@ def estimate_payload(sess: Session, daemon_id: str, max_age: float = 0.0) -> zen
     return payload
 
 
-def _fresh(cached: tuple | None, tag: tuple, max_age: float) -> bool:
-    return cached is not None and (cached[0] == tag or
-                                   (max_age > 0.0 and time.monotonic() - cached[2] <= max_age))
+def _fresh(cached: tuple | None, tag: tuple, max_age: float, now: float | None = None) -> bool:
+    """Whether a cached reply ``(tag, payload, built at)`` serves a query for ``tag``."""
+    return cached is not None and (cached[0] == tag or (
+        max_age > 0.0 and (time.monotonic() if now is None else now) - cached[2] <= max_age))
 
 
-def solve_stale(sessions: Sequence[Session], max_age: float = 0.0) -> None:
-    """Before a wildcard's replies: solve, in batched calls, the sessions whose cached
-    reply would not do (:func:`estimate_payload` would solve them one at a time).
+def estimate_payloads(sessions: Sequence[Session], daemon_id: str, max_age: float = 0.0
+                      ) -> list[zenoh.ZBytes]:
+    """:func:`estimate_payload` of every one of ``sessions`` (a wildcard's replies).
 
-    Sessions of a kind with a batched solve (``bbrf``) go to :func:`.prime` a
-    chunk at a time (the same numbers; about 1.4 us a session instead of
-    ~100 us for one ``estimate()``), so a wildcard over many busy sessions
-    then only encodes their replies. Other kinds are left to
-    :func:`estimate_payload`, as before.
+    One look at each cached reply; the sessions whose cached reply would not do,
+    of a kind with a batched solve (``bbrf``), are solved in batched calls first
+    (:func:`.prime`, a chunk at a time: the same numbers, a fraction of the cost
+    of one ``estimate()`` each), and only those are built and encoded. Every
+    payload is built before the caller sends the first: each send gives the GIL
+    back, and samples applied meanwhile would make the next sessions stale
+    again.
     """
-    stale = [s for s in sessions if not _fresh(s.reply_cache, s.tag(), max_age)]
-    for chunk in pass_chunks(stale):
-        if len(chunk) > 1:
-            prime(chunk)
+    now = time.monotonic()
+    out: list[zenoh.ZBytes | None] = []
+    stale: list[int] = []
+    for i, sess in enumerate(sessions):
+        cached = sess.reply_cache
+        if _fresh(cached, sess.tag(), max_age, now):
+            out.append(cached[1])                # type: ignore[index]
+        else:
+            out.append(None)
+            stale.append(i)
+    if stale:
+        for chunk in pass_chunks([sessions[i] for i in stale]):
+            if len(chunk) > 1:
+                prime(chunk)
+        for i in stale:
+            out[i] = estimate_payload(sessions[i], daemon_id, max_age)
+    return out                               # type: ignore[return-value]
 
 
 def estimate_bundle(sessions: Sequence[Session], daemon_id: str, max_age: float = 0.0,
@@ -105,13 +121,14 @@ def estimate_bundle(sessions: Sequence[Session], daemon_id: str, max_age: float 
     ``reply`` instead of 1 000 (each of which gives the GIL back and waits to
     take it again while ingest runs).
     """
+    payloads = estimate_payloads(sessions, daemon_id, max_age)
     if fmt == "json":
         return wire.encode_json({
             "count": len(sessions), "v": wire.VERSION, "daemon": daemon_id,
-            "estimates": {s.name: wire.decode(estimate_payload(s, daemon_id, max_age).to_bytes())
-                          for s in sessions}}), JSON
+            "estimates": {s.name: wire.decode(p.to_bytes())
+                          for s, p in zip(sessions, payloads, strict=True)}}), JSON
     enc = wire.encode
-    bodies = [(s.name, estimate_payload(s, daemon_id, max_age).to_bytes()) for s in sessions]
+    bodies = [(s.name, p.to_bytes()) for s, p in zip(sessions, payloads, strict=True)]
     return wire.encode_map([("count", enc(len(sessions))), ("v", enc(wire.VERSION)),
                             ("daemon", enc(daemon_id)),
                             ("estimates", wire.encode_map(bodies))]), MSGPACK
