@@ -27,7 +27,7 @@ each registering its kinds when imported (this module imports all four):
 from __future__ import annotations
 
 from . import coloured, dynamic, static, toolbox
-from ._base import Config, Estimator, to_plain
+from ._base import Config, Estimator
 from ._errors import (
     ConfigError,
     CostError,
@@ -36,6 +36,7 @@ from ._errors import (
     StateVersionError,
     UnknownKindError,
 )
+from ._plain import to_plain
 from ._registry import create, from_state, get, kinds, register
 from ._validate import (
     check_batch,

@@ -19,13 +19,13 @@ conversions so that every kind behaves the same at its edges.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
 
 from ._errors import ConfigError, CostError, StateVersionError
+from ._plain import all_finite, non_finite_paths, set_path, to_plain
 from ._validate import check_batch
 
 
@@ -237,9 +237,9 @@ class Estimator:
         out.setdefault("ready", True)
         flags = list(out.get("flags", []))
         plain = out if self.plain_estimate else to_plain(out)
-        if not (finite and plain is out) and not _all_finite(plain):   # rare: null them
-            for path in _non_finite_paths(plain):
-                _set_path(plain, path, None)
+        if not (finite and plain is out) and not all_finite(plain):   # rare: null them
+            for path in non_finite_paths(plain):
+                set_path(plain, path, None)
                 flags.append(f"non_finite:{path}")
         if flags:
             plain["flags"] = flags
@@ -324,91 +324,3 @@ def _nbytes(obj: Any) -> int:
     if isinstance(obj, (str, bytes)):
         return len(obj)
     return 8
-
-
-def to_plain(obj: Any) -> Any:
-    """numpy scalars/arrays, tuples and nested containers -> plain Python."""
-    t = type(obj)
-    if t is float or t is int or t is str or t is bool or obj is None:   # the common case
-        return obj
-    if t is list:
-        return [to_plain(v) for v in obj]
-    if t is np.ndarray:
-        return obj.tolist()
-    if isinstance(obj, dict):
-        return {str(k): to_plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.floating):
-        return float(obj)
-    return obj
-
-
-def _all_finite(obj: Any) -> bool:
-    """Fast check that a plain tree holds no NaN/Inf.
-
-    A list of numbers is summed in C: a NaN or Inf makes the sum non-finite. A
-    huge but finite list can overflow to Inf, which only sends the caller to
-    the exact per-value check.
-    """
-    t = type(obj)
-    if t is float:
-        return obj - obj == 0.0
-    if t is dict:
-        for v in obj.values():
-            tv = type(v)
-            if tv is float:                 # inline: most values are plain floats
-                if not v - v == 0.0:
-                    return False
-            elif (tv is dict or tv is list) and not _all_finite(v):
-                return False
-        return True
-    if t is list:
-        if not obj:
-            return True
-        t0 = type(obj[0])
-        if t0 is float or t0 is int:        # numbers: summed in C (no TypeError to raise)
-            try:
-                total = sum(obj)
-            except TypeError:               # a mixed list
-                pass
-            else:
-                return type(total) is not float or total - total == 0.0
-        for v in obj:                       # nested lists, dicts, mixed
-            if not _all_finite(v):
-                return False
-        return True
-    return True
-
-
-def _non_finite_paths(obj: Any, prefix: str = "") -> list[str]:
-    out: list[str] = []
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            out += _non_finite_paths(v, f"{prefix}.{k}" if prefix else str(k))
-    elif isinstance(obj, list):
-        for i, v in enumerate(obj):
-            out += _non_finite_paths(v, f"{prefix}[{i}]")
-    elif isinstance(obj, float) and not math.isfinite(obj):
-        out.append(prefix)
-    return out
-
-
-def _set_path(obj: Any, path: str, value: Any) -> None:
-    """Set ``a.b[2]`` inside nested dicts/lists."""
-    import re
-
-    parts = re.findall(r"[^.\[\]]+|\[\d+\]", path)
-    for part in parts[:-1]:
-        obj = obj[int(part[1:-1])] if part.startswith("[") else obj[part]
-    last = parts[-1]
-    if last.startswith("["):
-        obj[int(last[1:-1])] = value
-    else:
-        obj[last] = value

@@ -22,14 +22,14 @@ from ._common import (
     MAX_ABS,
     _check_noise_cov,
     _check_normalize,
-    _describe,
     _field,
     _noise_matrix,
 )
-from ._frisch_set import SMALL_BOX, box_volume, window_boxes
+from ._frisch_set import window_boxes
 from ._moments import _moments_update
 from ._p2_quantile import _p2_feed, _p2_init, _p2_value
 from ._paper import bbrf_paper_rows, paper_noise_variances
+from ._report import general_estimate, ready_estimate
 from ._single_set import frisch_set
 from ._stacked import update_many
 from ._windows import block_windows, sliding_windows
@@ -323,147 +323,13 @@ class BBRF(Estimator):
         return update_many(estimators, batches, refused)
 
     def _estimate(self, total: Any = None) -> dict[str, Any]:
-        ready = self.ready_estimate(total)
-        return ready[0] if ready is not None else self._general_estimate(total)
+        ready = ready_estimate(self, total)
+        return ready[0] if ready is not None else general_estimate(self, total)
 
     def ready_estimate(self, total: Any = None) -> tuple[dict[str, Any], bool] | None:
-        """The estimate of the common state, built on Python floats; None for the rest.
-
-        The common state: the strict intersection over every window [eq. 11-12],
-        at least one accepted window, and bounded Frisch sets of the latest window
-        and of the total covariance (``total``, solved here when None). Then the
-        dict is :meth:`_general_estimate`'s, key for key and bit for bit (a test
-        compares both on every state of the conformance streams), without its
-        numpy calls: the publication passes build one per changed session. The
-        flag says whether every number in it is finite (one sum of all of them:
-        a NaN or an Inf makes it non-finite; an overflow only sends
-        :meth:`Estimator._finish` to its exact check).
-        """
-        cfg = self.config
-        if (not self._windows or not self._has_last or self._tot_w <= 0
-                or cfg.intersection != "strict" or cfg.expiry or cfg.n - 1 > SMALL_BOX):
-            return None
-        fs = self._window_set()
-        if not fs.bounded:
-            return None
-        tot = frisch_set(self._total_cov(), cfg.normalize) if total is None else total
-        if not (tot.ok and tot.bounded):
-            return None
-        lo, hi = self._gamma.tolist(), self._mu.tolist()
-        empty_coords = [i for i, (a, b) in enumerate(zip(lo, hi, strict=True)) if a > b]
-        center = [0.5 * (a + b) for a, b in zip(lo, hi, strict=True)]
-        volume = 1.0                       # box_volume's small-box product [eq. 15]
-        for a, b in zip(lo, hi, strict=True):
-            volume *= max(b - a, 0.0)
-        vertices = fs.vertices.tolist()
-        max_noise = fs.max_noise.tolist()
-        w_lo, w_hi = fs.lower.tolist(), fs.upper.tolist()
-        margin = float(fs.maxcor_margin)
-        k = cfg.normalize
-        out: dict[str, Any] = {
-            "n": cfg.n, "m": cfg.m, "window": cfg.window, "intersection": cfg.intersection,
-            "normalize": k, "coefficients": [i for i in range(cfg.n) if i != k],
-            "windows": int(self._windows), "windows_rejected": int(self._rejected),
-            "windows_degenerate": int(self._degenerate),
-            "pending_rows": int(self._buf.shape[0]) if cfg.window == "block" else 0,
-            "lower": lo, "upper": hi, "center": center, "box_volume": volume,
-            "empty": bool(empty_coords), "empty_coords": empty_coords,
-            "simplex_volume": fs.simplex_volume, "vertices": vertices,
-            "maxcor_one": bool(fs.maxcor_one), "maxcor_margin": margin,
-            "max_noise_variances": max_noise, "window_lower": w_lo, "window_upper": w_hi,
-            "window_box_volume": fs.box_volume, "total_simplex_volume": tot.simplex_volume,
-            "total_box_volume": tot.box_volume, "total_maxcor_one": tot.maxcor_one,
-            "ready": True,
-        }
-        flags = []
-        if not fs.maxcor_one:
-            flags.append("maxcor_not_one")
-        if empty_coords:
-            flags.append("empty_box")
-        if flags:
-            out["flags"] = flags
-        total_sum = (sum(lo) + sum(hi) + sum(center) + volume + fs.simplex_volume
-                     + sum(map(sum, vertices)) + margin + sum(max_noise) + sum(w_lo)
-                     + sum(w_hi) + fs.box_volume + tot.simplex_volume + tot.box_volume)
-        return out, total_sum - total_sum == 0.0
-
-    def _general_estimate(self, total: Any = None) -> dict[str, Any]:
-        """Every state (:meth:`ready_estimate` covers the common one, the same way)."""
-        cfg = self.config
-        n, k = cfg.n, cfg.normalize
-        flags: list[str] = []
-        out: dict[str, Any] = {
-            "n": n,
-            "m": cfg.m,
-            "window": cfg.window,
-            "intersection": cfg.intersection,
-            "normalize": k,
-            "coefficients": [i for i in range(n) if i != k],      # free_indices(n, k)
-            "windows": int(self._windows),
-            "windows_rejected": int(self._rejected),
-            "windows_degenerate": int(self._degenerate),
-            "pending_rows": int(self._buf.shape[0]) if cfg.window == "block" else 0,
-            "lower": None, "upper": None, "center": None, "box_volume": None,
-            "empty": False, "empty_coords": [],
-            "simplex_volume": None, "vertices": None, "maxcor_one": False,
-            "maxcor_margin": None, "max_noise_variances": None,
-            "window_lower": None, "window_upper": None, "window_box_volume": None,
-            "total_simplex_volume": None, "total_box_volume": None, "total_maxcor_one": False,
-        }
-        if cfg.intersection == "robust":
-            out.update(strict_lower=None, strict_upper=None, strict_empty=False,
-                       strict_box_volume=None)
-        if self._has_last:                     # latest window, accepted or not
-            fs = self._window_set()
-            out.update(_describe(fs))
-            if fs.bounded:
-                out.update(window_lower=fs.lower.tolist(), window_upper=fs.upper.tolist(),
-                           window_box_volume=fs.box_volume)
-            if not fs.maxcor_one:
-                flags.append("maxcor_not_one")
-        if self._tot_w > 0:
-            tot = frisch_set(self._total_cov(), k) if total is None else total
-            if tot.ok and tot.bounded:
-                out.update(total_simplex_volume=tot.simplex_volume,
-                           total_box_volume=tot.box_volume,
-                           total_maxcor_one=tot.maxcor_one)
-        if self._windows == 0:
-            if self._has_last:
-                reason = (f"no window accepted yet ({self._rejected} rejected: Maxcor != 1, "
-                          f"{self._degenerate} degenerate)")
-                flags.append("no_window_accepted")
-            else:
-                need = cfg.m - self._buf.shape[0] if cfg.window == "block" else cfg.m - self.samples
-                reason = f"waiting for the first window ({need} more rows)"
-            out.update(ready=False, reason=reason)
-            if flags:
-                out["flags"] = flags
-            return out
-        strict_lo, strict_hi = self._strict_bounds()
-        if cfg.intersection == "robust":
-            lo, hi = self._robust_bounds()
-            s_lo, s_hi = strict_lo.tolist(), strict_hi.tolist()
-            out.update(strict_lower=s_lo, strict_upper=s_hi,
-                       strict_empty=any(a > b for a, b in zip(s_lo, s_hi, strict=True)),
-                       strict_box_volume=float(box_volume(strict_lo, strict_hi)))
-        else:
-            lo, hi = strict_lo, strict_hi
-        lo_l, hi_l = lo.tolist(), hi.tolist()
-        empty_coords = [i for i, (a, b) in enumerate(zip(lo_l, hi_l, strict=True)) if a > b]
-        out.update(
-            ready=True,
-            lower=lo_l,
-            upper=hi_l,
-            center=[0.5 * (a + b) for a, b in zip(lo_l, hi_l, strict=True)],
-            box_volume=float(box_volume(lo, hi)),
-            empty=bool(empty_coords),
-            empty_coords=empty_coords,
-        )
-        if empty_coords:
-            flags.append("empty_box")
-        if flags:
-            out["flags"] = flags
-        return out
+        """The common state's estimate on Python floats, and whether it is all finite;
+        None for any other state (:func:`._report.ready_estimate`)."""
+        return ready_estimate(self, total)
 
     # ------------------------------------------------------------- simulation
     @classmethod

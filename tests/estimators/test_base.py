@@ -9,7 +9,7 @@ import pytest
 
 from frisch import estimators
 from frisch.estimators import Config, ConfigError, Estimator, RowsError, check_rows
-from frisch.estimators._base import _all_finite
+from frisch.estimators._plain import all_finite
 
 
 @dataclasses.dataclass
@@ -54,8 +54,8 @@ def test_non_finite_values_become_null_with_a_flag():
     (["flag", float("nan")], False), ([1, "a", float("inf")], False), ([None, float("nan")], False),
     ([[1.0, 2.0], {"b": [float("nan")]}], False), ([2, [3.0, float("-inf")]], False), ([], True),
 ])
-def test_all_finite(tree, finite):
-    assert _all_finite(tree) is finite
+def testall_finite(tree, finite):
+    assert all_finite(tree) is finite
 
 
 def test_huge_finite_values_survive_the_exact_check():

@@ -1,6 +1,6 @@
 """``BBRF.ready_estimate``: the common state's estimate on Python floats.
 
-It must be ``_general_estimate``'s dict, key for key (in order: the encoded
+It must be ``general_estimate``'s dict, key for key (in order: the encoded
 bytes of a publication follow it) and bit for bit, on every state it accepts,
 and it must decline every state it does not cover. The batched form
 (``batch_inputs`` / ``solve_batch`` / ``estimate_solved``) must give what
@@ -14,6 +14,7 @@ import pytest
 
 from frisch import estimators, wire
 from frisch.estimators.static import bbrf_paper_rows, frisch_set
+from frisch.estimators.static._report import general_estimate
 
 BBRF = estimators.get("bbrf")
 
@@ -47,7 +48,7 @@ def test_ready_estimate_is_the_general_estimate_bit_for_bit(config):
     for start in range(0, 400, 13):
         est.update(x[start:start + 13])
         ready = est.ready_estimate()
-        general = est._general_estimate()
+        general = general_estimate(est)
         if ready is None:
             continue
         covered += 1
@@ -64,7 +65,7 @@ def test_ready_estimate_covers_empty_boxes_and_maxcor_flags():
     est.update(np.random.default_rng(3).normal(size=(200, 3)))
     out, finite = est.ready_estimate()
     assert finite and out["empty"] and "empty_box" in out["flags"]
-    assert wire.encode(out) == wire.encode(est._general_estimate())
+    assert wire.encode(out) == wire.encode(general_estimate(est))
 
 
 @pytest.mark.parametrize("config", DECLINED)
@@ -73,7 +74,7 @@ def test_other_states_are_declined(config):
     assert est.ready_estimate() is None                 # no window yet
     est.update(_stream(3, 200, seed=2))
     assert est.ready_estimate() is None
-    assert est.estimate() == est._finish(est._general_estimate)
+    assert est.estimate() == est._finish(lambda: general_estimate(est))
 
 
 def test_a_non_finite_number_sends_the_estimate_to_the_exact_check():
