@@ -69,9 +69,10 @@ def encode_map(items: list[tuple[Any, bytes]]) -> bytes:
     >>> decode(encode_map([("a", encode([1, 2])), ("b", encode({"c": 3}))]))
     {'a': [1, 2], 'b': {'c': 3}}
     """
+    pack = _HEADERS.pack           # str keys: the bytes encode() gives, without a Packer each
     parts = [_HEADERS.pack_map_header(len(items))]
     for key, value in items:
-        parts.append(encode(key))
+        parts.append(pack(key) if type(key) is str else encode(key))
         parts.append(value)
     return b"".join(parts)
 
