@@ -308,6 +308,8 @@ class BBRF(Estimator):
         return solve_sets(inputs)
 
     def estimate_solved(self, inputs: tuple, solved: tuple[Any, Any]) -> dict[str, Any]:
+        """``estimate()`` with the sets ``solve_batch`` gave for ``inputs``; the window's
+        set is cached only if it is still this estimator's latest window."""
         window, total = solved
         if window is not None and inputs[1] is self._last_cov:
             self._last_set = (self._last_cov, window)     # estimate()'s per-window cache
