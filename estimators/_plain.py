@@ -25,13 +25,15 @@ def to_plain(obj: Any) -> Any:
         return [to_plain(v) for v in obj]
     if isinstance(obj, np.ndarray):
         return obj.tolist()
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, np.floating):
-        return float(obj)
+    for numpy_type, plain in _SCALARS:
+        if isinstance(obj, numpy_type):
+            return plain(obj)
     return obj
+
+
+#: numpy scalar types and the plain type each becomes
+_SCALARS: tuple[tuple[type, type], ...] = ((np.bool_, bool), (np.integer, int),
+                                           (np.floating, float))
 
 
 def all_finite(obj: Any) -> bool:
