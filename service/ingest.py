@@ -53,7 +53,7 @@ YIELD_EVERY = 0.0001        # seconds of work in a pass between GIL yields (quer
 #: many, not once at its end: at most this many sessions wait with new samples and no
 #: solved estimate (an exact query of many sessions solves those itself), and the first
 #: sessions of a long pass are published without waiting for the rest
-PUBLISH_EVERY = 128
+PUBLISH_EVERY = 64
 SOURCE_SHARE = 1000         # source messages a pass may take beyond a full @samples share
 SOURCE_SHARE_BYTES = 1 << 20
 _MAP_FIRST = wire.MSGPACK_MAP_FIRST_BYTES
