@@ -313,9 +313,9 @@ class BBRF(Estimator):
         window, total = solved
         if window is not None and inputs[1] is self._last_cov:
             self._last_set = (self._last_cov, window)     # estimate()'s per-window cache
-        ready = self.ready_estimate(total) if total is not None else None
-        if ready is None:
-            return self._finish(lambda: self._estimate(total))
+        ready = ready_estimate(self, total) if total is not None else None
+        if ready is None:         # not the common state: the general dict, without a 2nd try
+            return self._finish(lambda: general_estimate(self, total))
         return self._finish(lambda: ready[0], finite=ready[1])
 
     @classmethod
