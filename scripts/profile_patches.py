@@ -1,26 +1,33 @@
 #!/usr/bin/env python
-"""A/B measurements of proposed daemon hot-path changes, applied as monkeypatches.
+"""A/B measurements of proposed daemon changes, applied as monkeypatches.
 
 An experiment harness, not a product. It patches today's ``service``
-internals (Registry.matching, Queries.on_estimate) to measure proposals before
-they are written properly. When the service changes, update it or delete it.
-(The ingest patches measured here first, poll-instead-of-Event and the lean
-parse, are in the service since 68d98be and were removed from this file.)
+internals to measure proposals before they are written properly. When the
+service changes, update it or delete it. (Patches whose result is in the
+service were removed from this file: the ingest poll and lean parse since
+68d98be, the per-session key cache and the per-version reply bytes since the
+registry's match cache and the sessions' reply cache.)
 
-    # run a patched daemon (what --daemon-cmd of profile_daemon.py can start)
-    FRISCH_PATCH=qbytes,ke .venv/bin/python scripts/profile_patches.py daemon --listen ...
+    # run a patched daemon
+    FRISCH_PATCH=front .venv/bin/python scripts/profile_patches.py daemon --listen ...
     # interleaved A/B runs of one scenario, variants separated by '/' ('' = unpatched)
-    .venv/bin/python scripts/profile_patches.py ab wild "/qbytes,ke" --repeat 3
+    .venv/bin/python scripts/profile_patches.py ab monitoring "/front/front,direct" --repeat 3 \
+        --duration 30
 
 Patches (comma-separated in FRISCH_PATCH):
 
-``ke``      matching() keeps one zenoh.KeyExpr per session instead of building
-            one per session per query
 ``si``      sys.setswitchinterval(FRISCH_SI or 0.0005)
-``qbytes``  each session's reply bytes are encoded once per version (from the
-            session's per-version estimate cache) and reused; since the service
-            split it no longer reads the session's private cache, so a query
-            after an update solves once (as the service itself does)
+``front``   a process split at its best case: the daemon's ``@estimate`` queryable is
+            undeclared and a separate "front" process (this script, ``front``)
+            answers ``@estimate`` queries from the last estimate publication of each
+            session, which it subscribes to. Its answers are up to
+            ``publish_interval`` old, so it serves less than an exact query does: the
+            figure is a lower bound for what moving the queryables out of the
+            daemon's interpreter can give, not a design. The queries reach the front
+            through the daemon's zenoh runtime (the daemon routes them) ...
+``direct``  ... or, with ``front``, directly: the front listens on a port of its own
+            and the load generator's query process connects there
+            (``frisch loadgen --query-connect``), so no query crosses the daemon.
 """
 
 from __future__ import annotations
@@ -44,71 +51,77 @@ SCENARIOS: dict[str, list[str]] = {
               "--watchers", "0"],
     "wild": ["--sessions", "1000", "--rows", "10", "--rate", "100", "--query-target", "all",
              "--query-rate", "20", "--watchers", "0"],
+    # the preset (200 bbrf sessions at 80 000 msg/s, 50 queries/s, 2 watchers), with the raw
+    # zenoh queryable of the same run
+    "monitoring": ["--scenario", "monitoring", "--baseline"],
 }
 PRIMARY = {
     "ingest1": lambda r: r["accounted_messages_per_s"],
     "ingest100": lambda r: r["accounted_samples_per_s"],
     "query": lambda r: r["query_latency_ms"]["p99"],
     "wild": lambda r: r["query_latency_ms"]["p99"],
+    "monitoring": lambda r: r["query_latency_ms"]["p99"],
 }
 
 
-def patch(names: set[str]) -> None:
-    import zenoh
-
-    from frisch import wire
-    from frisch.service import Queries, Registry
-
+def patch(names: set[str], argv: list[str]) -> None:
     if "si" in names:
         sys.setswitchinterval(float(os.environ.get("FRISCH_SI", "0.0005")))
-    if "ke" in names:
-        cache: dict[tuple[str, str], Any] = {}
+    if "front" in names:
+        from frisch.service import Queries
 
-        def matching(self, key_expr: str, channel: str) -> list:
-            found = wire.split_channel_key(self.prefix, key_expr)
-            if found is not None and found[1] == channel and not any(c in found[0] for c in "*$"):
-                s = self.get(found[0])
-                return [s] if s is not None else []
-            qke = zenoh.KeyExpr(key_expr)
-            candidates = self.sessions()
-            out = []
-            for s in candidates:
-                k = cache.get((s.name, channel))
-                if k is None:
-                    k = cache[(s.name, channel)] = zenoh.KeyExpr(
-                        wire.channel_key(self.prefix, s.name, channel))
-                if qke.intersects(k):
-                    out.append(s)
-            return out
-        Registry.matching = matching
-    if "qbytes" in names:
-        encoded: dict[str, tuple[int, bytes, str]] = {}
+        listen = argv[argv.index("--listen") + 1]
+        prefix = argv[argv.index("--prefix") + 1] if "--prefix" in argv else "frisch"
+        declare = Queries.declare
 
-        def on_estimate(self, query) -> None:
-            self.registry.counters["queries"] += 1
-            with query:
-                try:
-                    for sess in self.registry.matching(str(query.key_expr), "estimate"):
-                        v = sess.version
-                        c = encoded.get(sess.name)
-                        if c is None or c[0] != v:
-                            with sess.lock:      # the estimate cached per version
-                                est = sess.snapshot_estimate()
-                            body = {"v": wire.VERSION, "name": sess.name, "kind": sess.kind,
-                                    "daemon": self.daemon_id, "time": time.time(),
-                                    "estimate": est}
-                            c = encoded[sess.name] = (
-                                v, wire.encode(body),
-                                wire.channel_key(self.prefix, sess.name, "estimate"))
-                        query.reply(c[2], c[1])
-                except Exception as exc:
-                    query.reply_err(wire.encode_error("internal", repr(exc)))
-        Queries.on_estimate = on_estimate
+        def declare_without_estimate(self: Any, z: Any) -> None:
+            declare(self, z)
+            self._entities.pop(0).undeclare()        # @estimate is declared first
+            self.front = subprocess.Popen([sys.executable, __file__, "front", listen, prefix,
+                                           os.environ.get("FRISCH_FRONT_LISTEN", "")])
+        Queries.declare = declare_without_estimate
+
+
+def front(daemon: str, prefix: str, listen: str) -> int:
+    """Answer ``<prefix>/**/@estimate`` from the daemon's last publication of each session."""
+    import threading
+
+    import zenoh
+
+    from frisch.clients import zenoh_config
+
+    cache: dict[str, Any] = {}                    # key -> the last publication's ZBytes
+    lock = threading.Lock()
+
+    def keep(sample: Any) -> None:
+        with lock:
+            cache[str(sample.key_expr)] = sample.payload
+
+    def answer(query: Any) -> None:
+        with query:
+            key = str(query.key_expr)
+            with lock:
+                hit = cache.get(key)
+                found = ([(key, hit)] if hit is not None else
+                         [(k, v) for k, v in cache.items() if query.key_expr.intersects(k)])
+            for k, payload in found:
+                query.reply(k, payload)
+
+    conf = zenoh_config(daemon, mode="peer", listen=[listen] if listen else None)
+    parent = os.getppid()
+    with zenoh.open(conf) as z:
+        sub = z.declare_subscriber(f"{prefix}/**/@estimate", keep)
+        qbl = z.declare_queryable(f"{prefix}/**/@estimate", answer)
+        while os.getppid() == parent:             # ends with the daemon
+            time.sleep(0.2)
+        qbl.undeclare()
+        sub.undeclare()
+    return 0
 
 
 def run_daemon(argv: list[str]) -> int:
     names = set(filter(None, os.environ.get("FRISCH_PATCH", "").split(",")))
-    patch(names)
+    patch(names, argv)
     print(f"frischd patches: {sorted(names)}", file=sys.stderr)
     from frisch.service.main import main
     return main(argv)
@@ -122,26 +135,37 @@ def ab(scenario: str, variants: list[str], repeat: int, duration: float) -> int:
     for _ in range(repeat):
         for v in variants:                       # interleaved: load drifts hit all alike
             port = free_port()
+            env = {**os.environ, "FRISCH_PATCH": v}
+            extra: list[str] = []
+            if "direct" in v.split(","):
+                front_at = f"tcp/127.0.0.1:{free_port()}"
+                env["FRISCH_FRONT_LISTEN"] = front_at
+                extra = ["--query-connect", front_at]
             d = subprocess.Popen([sys.executable, __file__, "daemon", "--listen",
                                   f"tcp/127.0.0.1:{port}", "--id", f"ab-{port}",
-                                  "--log-level", "warn"],
-                                 env={**os.environ, "FRISCH_PATCH": v},
+                                  "--log-level", "warn"], env=env,
                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
             try:
                 time.sleep(3.0)
                 out = subprocess.run([frisch, "loadgen", "--connect", f"tcp/127.0.0.1:{port}",
-                                      "--duration", str(duration), "--json",
-                                      *SCENARIOS[scenario]],
+                                      *SCENARIOS[scenario], "--duration", str(duration),
+                                      "--json", *extra],
                                      capture_output=True, text=True, timeout=900)
                 r = json.loads(out.stdout)
             finally:
                 d.terminate()
                 d.wait(10)
+            if "runs" in r:                      # a --scenario preset: its one run
+                r = r["runs"][""]
             val = PRIMARY[scenario](r)
             results[v].append(val)
-            u = r["update_latency_ms"]
+            u, q = r["update_latency_ms"], r["query_latency_ms"]
+            raw = (r.get("baseline_query_latency_ms") or {}).get("p99")
             print(f"{scenario} [{v or 'none'}] {val:,.2f}  lost={r['lost']} "
-                  f"update p50={u['p50']} p99={u['p99']} load={r['load_average_before']}",
+                  f"query p50={q['p50']} p99={q['p99']} (raw p99 {raw}) "
+                  f"incomplete={r['query_incomplete']} held={r['held_fraction']:.3f} "
+                  f"update p50={u['p50']} p99={u['p99']} "
+                  f"cpu={r['daemon_cpu_percent'] or 0:.0f}% load={r['load_average_before']}",
                   flush=True)
     for v in variants:
         print(f"== {scenario} [{v or 'none'}] median {statistics.median(results[v]):,.2f} "
@@ -152,6 +176,8 @@ def ab(scenario: str, variants: list[str], repeat: int, duration: float) -> int:
 def main() -> int:
     if len(sys.argv) >= 2 and sys.argv[1] == "daemon":
         return run_daemon(sys.argv[2:])
+    if len(sys.argv) == 5 and sys.argv[1] == "front":
+        return front(*sys.argv[2:5])
     import argparse
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -162,6 +188,7 @@ def main() -> int:
     s.add_argument("--repeat", type=int, default=3)
     s.add_argument("--duration", type=float, default=4.0)
     sub.add_parser("daemon", help="run frischd with FRISCH_PATCH applied")
+    sub.add_parser("front", help="the front process of the 'front' patch (started by it)")
     a = p.parse_args()
     return ab(a.scenario, a.variants.split("/"), a.repeat, a.duration)
 

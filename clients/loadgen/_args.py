@@ -28,6 +28,8 @@ def validate(a: argparse.Namespace) -> None:
         (1 <= a.publishers <= MAX_PUBLISHERS, f"--publishers must be in [1, {MAX_PUBLISHERS}]"),
         (a.query_rate >= 0, "--query-rate must be >= 0"),
         (0 <= a.query_max_age <= 3600, "--query-max-age must be in [0, 3600] seconds"),
+        (a.query_connect is None or "/" in a.query_connect,
+         "--query-connect must be a zenoh endpoint such as tcp/127.0.0.1:7447"),
         (0 <= a.watchers <= MAX_WATCHERS, f"--watchers must be in [0, {MAX_WATCHERS}]"),
         (a.max_messages >= 1, "--max-messages must be >= 1"),
         (a.create_window >= 1, "--create-window must be >= 1"),
@@ -87,6 +89,11 @@ def add_arguments(s: argparse.ArgumentParser) -> None:
     s.add_argument("--query-bundle", action="store_true",
                    help="ask for one reply carrying every matching session (?bundle) instead "
                         "of one reply per session")
+    s.add_argument("--query-connect", default=None, metavar="ENDPOINT",
+                   help="the query process connects here instead of to the daemon's endpoint "
+                        "(a router, a replica, a front process): the path a monitor would "
+                        "take; the publishers, watchers and lifecycle queries still use "
+                        "--connect or the spawned daemon")
     s.add_argument("--watchers", type=int, default=1,
                    help="subscribers to the estimate publications (1; 0: no update latency)")
     s.add_argument("--baseline", action=argparse.BooleanOptionalAction, default=False,

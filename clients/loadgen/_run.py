@@ -126,7 +126,7 @@ class LoadGen:
             "sessions": a.sessions, "rows": a.rows, "rate": a.rate, "duration": a.duration,
             "publishers": a.publishers, "query_rate": a.query_rate,
             "query_target": a.query_target, "query_max_age": a.query_max_age,
-            "query_bundle": bool(a.query_bundle),
+            "query_bundle": bool(a.query_bundle), "query_connect": a.query_connect,
             "watchers": a.watchers,
             "spawn_daemon": bool(a.spawn_daemon), "create_only": bool(a.create_only),
             "name_prefix": self.name_prefix, "cpu_count": os.cpu_count(),
@@ -277,7 +277,7 @@ class LoadGen:
                 pubs = [pool.start(f"publisher-{k}", publisher_main, s)
                         for k, s in enumerate(specs)]
                 query = None
-                spec = self._query_spec(self.endpoint)
+                spec = self._query_spec(a.query_connect or self.endpoint)
                 if spec is not None:
                     query = pool.start("querier", query_main, spec)
                 if self.baseline is not None:

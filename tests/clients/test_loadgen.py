@@ -141,6 +141,39 @@ def test_loadgen_create_only_against_a_running_daemon_cleans_up(daemon) -> None:
 
 
 @pytest.mark.e2e
+def test_loadgen_query_connect_sends_the_queries_elsewhere(daemon) -> None:
+    # a zenoh peer of its own, not connected to the daemon, answers the estimate queries:
+    # only --query-connect can make them reach it (everything else goes to the daemon)
+    import threading
+
+    import zenoh
+
+    from frisch.clients import zenoh_config
+    from tests.e2e_support import endpoint, free_port
+
+    proc, _client = daemon
+    front = endpoint(free_port())
+    answered = [0]
+    lock = threading.Lock()
+
+    def answer(query: zenoh.Query) -> None:
+        with query:
+            with lock:
+                answered[0] += 1
+            query.reply(query.key_expr, b"front")
+
+    with zenoh.open(zenoh_config(mode="peer", listen=[front])) as z:
+        q = z.declare_queryable("frisch/**/@estimate", answer)
+        r = _run("--connect", proc.endpoint, "--query-connect", front, "--sessions", "2",
+                 "--duration", "1.5", "--rate", "100", "--query-rate", "20", "--watchers", "0",
+                 "--name-prefix", "lg-front")
+        q.undeclare()
+    assert r["query_connect"] == front and r["lost"] == 0
+    assert r["queries"] > 0 and r["query_incomplete"] == 0 and r["query_errors"] == 0
+    assert answered[0] >= r["queries"]          # every timed query (and the warm-up) came here
+
+
+@pytest.mark.e2e
 def test_loadgen_scenario_with_a_raw_queryable_baseline() -> None:
     # a tiny wildcard-idle: the preset with its flags overridden; no timing assertions
     proc = subprocess.run([FRISCH, "loadgen", "--scenario", "wildcard-idle", "--spawn-daemon",
