@@ -36,7 +36,7 @@ from frisch import wire
 from . import logs
 from .config import DaemonConfig
 from .handoff import Handoff
-from .ingest import IngestWorker, gather_seconds
+from .ingest import IngestWorker
 from .metrics import Metrics
 from .publisher import Publisher
 from .queries import Queries
@@ -77,8 +77,7 @@ class Daemon:
         self.ingest = IngestWorker(self.registry, config.limits,
                                    observe_pass=self._observe_ingest_pass,
                                    after_pass=self.publisher.publish_changed,
-                                   stack=config.stacked_updates, handoff=handoff,
-                                   gather=gather_seconds(config.publish_interval))
+                                   stack=config.stacked_updates, handoff=handoff)
         self.queries = Queries(self.registry, config, status=self.status,
                                observe=self._observe_query, handoff=handoff)
         self.metrics = Metrics(self.registry, self.publisher, config, status=self.status)

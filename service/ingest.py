@@ -9,12 +9,17 @@ reception waits, which back-pressures ``BLOCK`` publishers through TCP:
 nothing is dropped, and memory is bounded by ``max_channel_messages``
 samples in the channel plus ``max_pending_bytes`` in the worker's pass.
 
-Each pass groups its messages by session, and :mod:`.batches` checks them
-and applies each session's valid rows in one update (stacked across
-sessions for ``bbrf``; a rejected group falls back to message by message).
+For every session the worker checks each message on its own (the schema
+through :func:`frisch.wire.parse_samples`, which leaves the raw form as
+bytes; then width and sequence numbers), then joins the rows of that session's valid messages
+into one array and makes one ``estimator.update`` call. numpy's per-call
+overhead (a few µs) is paid once per group, not once per message.
+
 Every kind gives the same estimate for any split of a stream into batches
-(the conformance suite checks it). Order within a session is kept: there is
-one worker.
+(the conformance suite checks it), so grouping does not change results beyond
+rounding. When a group is rejected (a NaN in one message, say), the worker
+applies its messages one by one, so only the bad message is refused. Order
+within a session is kept, because there is only one worker.
 """
 
 from __future__ import annotations
@@ -41,11 +46,8 @@ if TYPE_CHECKING:
     from .session import Session
 
 MAX_DRAIN = 20_000          # messages taken per pass: bounds the latency of a pass
-SMALL_PASS = 1000           # fewer queued than this: wait (MAX_WAIT at a time) for more
-MAX_WAIT = 0.005            # seconds of one wait for samples to gather (200 wake-ups a second)
-#: longest light-load gather in all (``gather_seconds``): 200 bbrf sessions at 20 000 msg/s
-#: took 101 and 89 % daemon CPU with one 5 ms wait, 76 and 72 % with 25 ms (2026-12-17)
-MAX_GATHER = 0.025
+SMALL_PASS = 1000           # fewer queued than this: wait (up to MAX_WAIT) for more
+MAX_WAIT = 0.005            # seconds a pass may be delayed to gather a bigger batch
 YIELD_EVERY = 0.0001        # seconds of work in a pass between GIL yields (query latency)
 #: a pass hands the sessions it updated to ``after_pass`` (the publications) every this
 #: many, not once at its end: at most this many sessions wait with new samples and no
@@ -55,15 +57,6 @@ PUBLISH_EVERY = 64
 SOURCE_SHARE = 1000         # source messages a pass may take beyond a full @samples share
 SOURCE_SHARE_BYTES = 1 << 20
 _MAP_FIRST = wire.MSGPACK_MAP_FIRST_BYTES
-
-
-def gather_seconds(publish_interval: float) -> float:
-    """A light-load pass's longest wait for samples in all: ``publish_interval / 4`` within
-    [``MAX_WAIT``, ``MAX_GATHER``] (adding a quarter of what the interval adds to update
-    latency); ``MAX_WAIT`` with publications off."""
-    if publish_interval <= 0:
-        return MAX_WAIT
-    return min(MAX_GATHER, max(MAX_WAIT, publish_interval / 4))
 
 
 class TextPayload(bytes):
@@ -87,10 +80,8 @@ class IngestWorker:
     def __init__(self, registry: Registry, limits: Limits,
                  observe_pass: Callable[[float], None] | None = None,
                  after_pass: Callable[[list[Session]], None] | None = None,
-                 stack: int = STACK, handoff: Handoff | None = None,
-                 gather: float = MAX_WAIT) -> None:
+                 stack: int = STACK, handoff: Handoff | None = None) -> None:
         self.registry = registry
-        self.gather_waits = max(1, round(gather / MAX_WAIT))     # light load (_gather)
         self.handoff = handoff if handoff is not None else Handoff()   # when to yield the GIL
         self.limits = limits
         self.stack = stack                   # sessions per update_many call (stacked_updates)
@@ -247,22 +238,16 @@ class IngestWorker:
         self.bytes_in += taken
         return full
 
-    def _gather(self) -> bool:
-        """Pull; at light load (fewer than ``SMALL_PASS`` queued, no bound hit) wait
-        ``MAX_WAIT`` and pull again, up to ``gather_waits`` times: bigger groups per session
-        and bigger batched solves, at most 200 wake-ups a second. -> :meth:`_pull`'s result."""
-        full = self._pull()
-        for _ in range(self.gather_waits):
-            if len(self.queue) >= SMALL_PASS or full or self._stop.is_set():
-                break
-            self._wake.wait(MAX_WAIT)
-            full = self._pull()
-        return full
-
     def _run(self) -> None:
         q = self.queue
         while True:
-            self._gather()
+            full = self._pull()
+            if len(q) < SMALL_PASS and not full and not self._stop.is_set():
+                # Light load: let samples gather in zenoh's channel for up to MAX_WAIT
+                # (bigger groups per session, one update each; 200 wake-ups a second
+                # at most, so an idle worker barely touches the GIL).
+                self._wake.wait(MAX_WAIT)
+                full = self._pull()
             if not q:
                 if self._stop.is_set():
                     return    # the daemon undeclared the subscriber first: channel drained

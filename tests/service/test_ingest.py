@@ -7,14 +7,7 @@ import numpy as np
 from frisch import estimators, wire
 from frisch.estimators.checks import assert_close, assert_same_state
 from frisch.service import Daemon, DaemonConfig
-from frisch.service.ingest import (
-    MAX_GATHER,
-    MAX_WAIT,
-    PUBLISH_EVERY,
-    SMALL_PASS,
-    IngestWorker,
-    gather_seconds,
-)
+from frisch.service.ingest import PUBLISH_EVERY
 from tests.e2e_support import running_daemon
 
 KEY = "frisch/g/x/@samples"
@@ -225,35 +218,3 @@ def test_a_long_pass_is_published_a_slice_of_sessions_at_a_time():
                       for i in range(count)])
     assert seen == [(PUBLISH_EVERY, PUBLISH_EVERY), (PUBLISH_EVERY, 2 * PUBLISH_EVERY),
                     (5, count)]
-
-
-def test_a_light_load_pass_waits_for_samples_to_gather():
-    """Fewer than ``SMALL_PASS`` queued: the worker waits ``MAX_WAIT`` and pulls again, up to
-    ``gather_seconds(publish_interval)`` in all, and stops waiting once enough arrived."""
-    worker = IngestWorker(Daemon(DaemonConfig(listen=[], id="gather")).registry,
-                          DaemonConfig().limits, gather=gather_seconds(0.1))
-    waits: list[float] = []
-    per_pull = [0]
-
-    def pull() -> bool:
-        worker.queue.extend([("k", b"x")] * per_pull[0])
-        return False
-
-    worker._pull = pull                                 # type: ignore[method-assign]
-    worker._wake.wait = waits.append                    # type: ignore[method-assign]
-    per_pull[0] = 10                                    # a trickle: every wait is taken
-    worker._gather()
-    assert waits == [MAX_WAIT] * round(MAX_GATHER / MAX_WAIT) and len(worker.queue) == 60
-    worker.queue.clear()
-    waits.clear()
-    per_pull[0] = 300                                   # enough after three waits
-    worker._gather()
-    assert len(waits) == 3 and len(worker.queue) == 1200 >= SMALL_PASS
-
-
-def test_the_gather_time_follows_publish_interval():
-    assert gather_seconds(0.1) == MAX_GATHER == 0.025       # the default interval: 25 ms
-    assert gather_seconds(0.05) == 0.0125 and gather_seconds(1.0) == MAX_GATHER
-    assert gather_seconds(0.0) == gather_seconds(0.001) == MAX_WAIT
-    d = Daemon(DaemonConfig(listen=[], id="gather-d", publish_interval=0.05))
-    assert d.ingest.gather_waits == round(0.0125 / MAX_WAIT)
