@@ -19,6 +19,8 @@ import numpy as np
 
 from .._registry import create
 from ..bench import Case
+from ._closed_form import window_boxes_closed
+from ._frisch_set import MIN_PIVOT, window_boxes_lapack
 from ._paper import bbrf_paper_rows, paper_noise_variances
 from ._reference import reference_vertices
 
@@ -143,6 +145,26 @@ def _frisch_serve_case(n: int) -> Case:
                 group="static", note="us per row, estimate after every row")
 
 
+def _boxes_case(n: int, windows: int) -> Case:
+    """The boxes of a stack of windows [BBRF eq. 6, 10]: closed form against LAPACK."""
+    rng = np.random.default_rng(n)
+    w = bbrf_paper_rows(windows * 20, rng, n=n).reshape(windows, 20, n)
+    covs = np.matmul(np.swapaxes(w, 1, 2), w) / 20
+
+    def run() -> int:
+        window_boxes_closed(covs, n - 1, MIN_PIVOT)
+        return windows
+
+    def baseline() -> int:
+        window_boxes_lapack(covs, n - 1)
+        return windows
+
+    return Case(kind="bbrf", size=f"n={n} window boxes, {windows} windows", run=run,
+                baseline=baseline,
+                baseline_name="stacked LAPACK: Cholesky rank guard + inverse per window",
+                group="static", note="us per window; cofactors in closed form (n <= 3)")
+
+
 def cases(quick: bool = False) -> list[Case]:
     sizes: list[tuple[int, int, int, int]] = [   # n, m, windows per call, baseline windows
         (3, 20, 500, 100),
@@ -156,6 +178,9 @@ def cases(quick: bool = False) -> list[Case]:
     out.append(_bbrf_case(3, 20, 500, 100, window="sliding"))
     out.append(_bbrf_case(40, 80, 100, 2, window="sliding"))
     out.append(_bbrf_case(3, 20, 500, 100, intersection="robust"))
+    out.append(_boxes_case(3, 20_000))
+    if not quick:
+        out.append(_boxes_case(2, 20_000))
     if not quick:
         out.append(_bbrf_case(40, 80, 50, 2, intersection="robust"))
     makers: list[Callable[[], Case]] = [

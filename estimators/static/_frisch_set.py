@@ -51,6 +51,9 @@ import math
 
 import numpy as np
 
+from ._closed_form import SIZES as CLOSED_SIZES
+from ._closed_form import window_boxes_closed
+
 #: A covariance is accepted as positive definite when every Cholesky pivot
 #: ``L_ii^2 / Sigma_ii`` (1 - R^2 of variable i regressed on the previous ones)
 #: exceeds this; exactly singular matrices otherwise pass on rounding error.
@@ -196,9 +199,23 @@ def window_boxes(cov: np.ndarray, normalize: int
     coordinate i, ``P_ji / P_jk`` has the same nonzero sign for all j
     (take ``s_i`` = that sign; ``P_jj > 0`` forces ``sign P_jk = s_j``), i.e.
     when no free coordinate of the box straddles 0.
+
+    For n <= 3 the cofactors give all of it in closed form, one elementwise
+    call per entry over the stack (:mod:`._closed_form`, 4-8x faster);
+    larger n take :func:`window_boxes_lapack`.
     """
     cov = np.asarray(cov, dtype=np.float64)
-    k, n, _ = cov.shape
+    if cov.shape[1] in CLOSED_SIZES:
+        return window_boxes_closed(cov, normalize, MIN_PIVOT)
+    return window_boxes_lapack(cov, normalize)
+
+
+def window_boxes_lapack(cov: np.ndarray, normalize: int
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`window_boxes` of any n: a stacked Cholesky factor (the rank guard), then
+    ``P = Sigma^-1`` by LAPACK, one matrix at a time inside numpy's stacked loops."""
+    cov = np.asarray(cov, dtype=np.float64)
+    n = cov.shape[1]
     ok, _ = _positive_definite(cov)
     work = cov if ok.all() else np.where(ok[:, None, None], cov, np.eye(n))
     p = np.linalg.inv(work)
