@@ -146,13 +146,13 @@ def parse_samples_run(payloads: Sequence[bytes], max_rows: int = MAX_ROWS_DEFAUL
     if not (0 < r <= max_rows and 0 < c <= max_cols) or any(len(p) != size for p in payloads):
         return None
     a = np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(k, size)
-    # every byte outside the seq value and the data is the first message's
+    # every byte outside the seq value and the data is the first message's: compared
+    # in the (at most three) stretches around them, not over the whole payloads
     # (np.count_nonzero, not .all()/.any(): a fraction of their call overhead)
-    differ = a[1:] != a[0]
-    differ[:, vs:ve] = False
-    differ[:, ds:de] = False
-    if np.count_nonzero(differ):
-        return None
+    (lo1, hi1), (lo2, hi2) = sorted(((vs, ve), (ds, de)))
+    for start, end in ((0, lo1), (hi1, lo2), (hi2, size)):
+        if end > start and np.count_nonzero(a[1:, start:end] != a[0, start:end]):
+            return None
     w = ve - vs
     if w == 1:
         seqs = a[:, vs].astype(np.int64)
