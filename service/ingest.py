@@ -97,6 +97,7 @@ class IngestWorker:
         # written by one thread each, so their difference needs no lock
         self.bytes_in = 0            # payload bytes taken from the channel
         self.bytes_out = 0           # payload bytes processed
+        self._queued_bytes = 0       # payload bytes in ``queue`` (no sum over a pass)
         self.waits = 0               # passes that left samples waiting (back-pressure)
         self.run_messages = 0        # messages decoded as runs (wire.parse_samples_run)
         self._yielded = 0.0           # perf_counter of the last yield to queries (_yield)
@@ -204,6 +205,7 @@ class IngestWorker:
         if len(sources) > 1:
             sources.append(sources.pop(0))   # the next pass starts with another: none starves
         self.bytes_in += taken
+        self._queued_bytes += taken
         if self.registry.sources.channels:
             # every pass takes some source messages, even when @samples filled it
             full = self._pull_sources(max(room, SOURCE_SHARE),
@@ -236,6 +238,7 @@ class IngestWorker:
             if full:
                 break
         self.bytes_in += taken
+        self._queued_bytes += taken
         return full
 
     def _run(self) -> None:
@@ -252,8 +255,14 @@ class IngestWorker:
                 if self._stop.is_set():
                     return    # the daemon undeclared the subscriber first: channel drained
                 continue
-            n = min(len(q), MAX_DRAIN)
-            batch = [q.popleft() for _ in range(n)]
+            if len(q) <= MAX_DRAIN:                  # the usual case: the whole queue
+                batch = list(q)
+                q.clear()
+                size, self._queued_bytes = self._queued_bytes, 0
+            else:
+                batch = [q.popleft() for _ in range(MAX_DRAIN)]
+                size = sum(len(p) for _, p in batch)
+                self._queued_bytes -= size
             t0 = time.perf_counter()
             try:
                 self.process(batch)
@@ -266,7 +275,7 @@ class IngestWorker:
             self.passes += 1
             if self.observe_pass is not None:
                 self.observe_pass(took)
-            self.bytes_out += sum(len(p) for _, p in batch)
+            self.bytes_out += size
 
     # ------------------------------------------------------------------ work
     def process(self, batch: list[tuple[str, bytes]]) -> None:

@@ -143,7 +143,7 @@ def parse_samples_run(payloads: Sequence[bytes], max_rows: int = MAX_ROWS_DEFAUL
     if found is None:
         return None
     pub, seq, r, c, vs, ve, ds, de = found
-    if not (0 < r <= max_rows and 0 < c <= max_cols) or any(len(p) != size for p in payloads):
+    if not (0 < r <= max_rows and 0 < c <= max_cols) or len(set(map(len, payloads))) != 1:
         return None
     a = np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(k, size)
     # every byte outside the seq value and the data is the first message's: compared
