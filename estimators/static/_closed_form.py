@@ -5,8 +5,8 @@
 
 :func:`frisch.estimators.static.window_boxes` factorises every window
 covariance with LAPACK (a Cholesky factor for the rank guard, then an
-inverse): one library call per matrix inside numpy's stacked loops, about
-0.9 µs a 3x3 window. For n <= 3 the same quantities have short closed forms
+inverse): one library call per matrix inside numpy's stacked loops, 1-2 µs
+a 3x3 window. For n <= 3 the same quantities have short closed forms
 that are one elementwise numpy call per entry over the whole stack:
 
 * the vertices [BBRF eq. 6, 10] are the columns of ``P = Sigma^-1`` scaled so
@@ -16,7 +16,12 @@ that are one elementwise numpy call per entry over the whole stack:
 * positive definiteness is Sylvester's criterion on the leading minors
   ``D_1 = Sigma_00``, ``D_2``, ``D_3 = det Sigma``, and the Cholesky pivots
   of the rank guard (:data:`frisch.estimators.static.MIN_PIVOT`) are
-  ``L_ii^2 = D_i / D_(i-1)``, so ``L_ii^2 / Sigma_ii`` needs no factor.
+  ``L_ii^2 = D_i / D_(i-1)``, so ``L_ii^2 / Sigma_ii`` needs no factor;
+* every one of these is homogeneous of degree 0 in ``Sigma``, so each window
+  is first scaled by the power of two that puts its largest variance in
+  [0.5, 1): exact, the same bits, and products of entries cannot overflow
+  for rows up to ``max_abs`` = 1e150 (a 3x3 cofactor is a product of two
+  entries, up to 1e600 unscaled).
 
 The result agrees with the LAPACK path (``_frisch_set.window_boxes_lapack``) to
 rounding: measured against the exact rational answer on random windows,
@@ -63,8 +68,17 @@ def _boxes(cov: np.ndarray, normalize: int, min_pivot: float
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`window_boxes_closed` of one chunk."""
     k, n, _ = cov.shape
-    c = np.ascontiguousarray(cov.reshape(k, n * n).T)   # entry (i, j) is row n*i + j
+    flat = cov.reshape(k, n * n)         # entry (i, j) of a window is column n*i + j
     with np.errstate(divide="ignore", invalid="ignore", over="ignore", under="ignore"):
+        # each window scaled by the power of two that brings its largest variance into
+        # [0.5, 1): exact (no rounding), and every quantity below is homogeneous of degree
+        # 0, so the bits are those of the unscaled window, but products of entries up to
+        # MAX_ABS**2 cannot overflow (nor tiny ones underflow)
+        top = flat[:, 0]
+        for d in range(1, n):
+            top = np.maximum(top, flat[:, d * (n + 1)])
+        # a new (n*n, K) array, one row per entry; never a view of ``cov``
+        c = np.multiply(flat.T, np.ldexp(1.0, -np.frexp(top)[1]), order="C")
         if n == 2:
             s00, s01, s11 = c[0], c[1], c[3]
             cof = ((s11, -s01), (-s01, s00))

@@ -128,3 +128,29 @@ def test_a_stack_longer_than_a_chunk_equals_its_chunks_one_by_one():
     for got, want in zip(whole, (np.concatenate(p) for p in zip(*parts, strict=True)), strict=True):
         assert np.array_equal(got, want, equal_nan=True)
     assert not whole[0][CHUNK] and whole[0][CHUNK + 1]
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_extreme_scales_give_the_boxes_of_the_unscaled_windows(n):
+    """Rows up to MAX_ABS (1e150) make entries whose products overflow float64: each
+    window is scaled by a power of two first, so its box is the unscaled one."""
+    covs = np.concatenate([_windows(np.random.default_rng(9), 300, n), _degenerate(n)])
+    base = window_boxes(covs, 0)
+    for scale in (2.0**400, 2.0**-450):           # exact: the very same bits
+        for got, want in zip(window_boxes(covs * scale, 0), base, strict=True):
+            assert np.array_equal(got, want, equal_nan=True), scale
+    for scale in (1e140, 1e-140, 1e290):          # entries rounded: flags equal, bounds close
+        usable, maxcor, lo, hi = window_boxes(covs * scale, 0)
+        assert np.array_equal(usable, base[0]) and np.array_equal(maxcor, base[1]), scale
+        assert usable.sum() == 300 + 2
+        np.testing.assert_allclose(lo[usable], base[2][usable], rtol=1e-9)
+        np.testing.assert_allclose(hi[usable], base[3][usable], rtol=1e-9)
+        assert np.array_equal(usable, window_boxes_lapack(covs * scale, 0)[0]), scale
+
+
+@pytest.mark.parametrize("k", [1, 2, CHUNK + 1])
+def test_window_boxes_leaves_its_input_alone(k):
+    covs = _windows(np.random.default_rng(k), k, 3)
+    before = covs.copy()
+    window_boxes(covs, 2)
+    assert np.array_equal(covs, before)
