@@ -201,7 +201,7 @@ def window_boxes(cov: np.ndarray, normalize: int
     when no free coordinate of the box straddles 0.
 
     For n <= 3 the cofactors give all of it in closed form, one elementwise
-    call per entry over the stack (:mod:`._closed_form`; ~25x for 20 000
+    call per entry over the stack (:mod:`._closed_form`; 15-25x for 20 000
     windows in ``frisch bench``);
     larger n take :func:`window_boxes_lapack`.
     """
