@@ -98,7 +98,7 @@ def _boxes(cov: np.ndarray, normalize: int, min_pivot: float
                   & (d3 / (d2 * s22) > min_pivot))
         ok &= np.isfinite(c.sum(axis=0))     # one NaN or infinity anywhere: not usable
         usable = ok
-        maxcor = None
+        maxcor = np.ones(k, dtype=bool)
         lows, highs = [], []
         for i in range(n):
             if i == normalize:
@@ -111,7 +111,7 @@ def _boxes(cov: np.ndarray, normalize: int, min_pivot: float
             usable = usable & np.isfinite(lo) & np.isfinite(hi)
             # Kalman's test: no free coordinate of the box straddles 0 (window_boxes)
             orthant = (lo > 0.0) | (hi < 0.0)
-            maxcor = orthant if maxcor is None else maxcor & orthant
+            maxcor &= orthant
             lows.append(lo)
             highs.append(hi)
     # (per coordinate 1-D arrays: a reduction over a (K, n-1) axis of length 2 costs more
