@@ -153,6 +153,7 @@ class DaemonConfig:
     demo: bool = False
     switch_interval: float = 0.0005  # seconds: CPython GIL switch interval (default 0.005)
     stacked_updates: int = 32       # sessions updated together (Estimator.update_many); 1: alone
+    inline_queries: bool = True     # @estimate queries answered by the loops at their pauses
     limits: Limits = dataclasses.field(default_factory=Limits)
 
     def validate(self) -> None:
@@ -236,7 +237,7 @@ class DaemonConfig:
         self.metrics_estimates_limit = _integral(self.metrics_estimates_limit)
         _check_number("metrics_estimates_limit", self.metrics_estimates_limit, integer=True,
                       positive=True)
-        for key in ("multicast_scouting", "demo"):
+        for key in ("multicast_scouting", "demo", "inline_queries"):
             if not isinstance(getattr(self, key), bool):
                 raise ConfigError(f"{key} must be true or false, got {getattr(self, key)!r}")
         if not isinstance(self.zenoh, dict) or not all(isinstance(k, str) for k in self.zenoh):

@@ -226,7 +226,7 @@ class Daemon:
             "counters": dict(reg.counters), "error_codes": dict(reg.error_codes),
             "limits": cfg.to_dict()["limits"], "time": now,
         }
-        parts = [self.ingest.status, self.metrics.status]
+        parts = [self.ingest.status, self.queries.status, self.metrics.status]
         if self.snapshots is not None:
             parts.append(self.snapshots.status)
         for part in parts:

@@ -37,11 +37,15 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 IDLE_EVERY = 0.001     # seconds of a loop's work between yields while no handler is in flight
 URGENT_WAIT = 0.02     # seconds a loop waits at most for an urgent handler (then works as long)
+
+
+def _event_wait(event: threading.Event, timeout: float) -> bool:
+    return event.wait(timeout)
 
 
 class Handoff:
@@ -55,6 +59,12 @@ class Handoff:
         self._calm = threading.Event()          # set while no handler is urgent
         self._calm.set()
         self._next_wait: dict[int, float] = {}  # loop thread -> when it may wait again
+        #: called at every pause (no session lock held): answers the queries that wait
+        #: in a channel (:meth:`.QueryInbox.poll`), when the daemon has an inbox
+        self.poll: Callable[[], None] | None = None
+        #: ``wait(event, timeout)`` for a loop with nothing to do for a moment, answering
+        #: queries meanwhile (:meth:`.QueryInbox.wait`); ``event.wait`` without an inbox
+        self.wait: Callable[[threading.Event, float], bool] = _event_wait
 
     @contextmanager
     def handler(self) -> Iterator[None]:
@@ -88,6 +98,9 @@ class Handoff:
         """Yield the GIL (``time.sleep(0)``) if ``every`` seconds passed since ``last`` (a
         ``perf_counter``) while a handler is in flight, or ``IDLE_EVERY`` while none is;
         returns the new ``last``."""
+        poll = self.poll
+        if poll is not None:
+            poll()
         now = time.perf_counter()
         if self._urgent:
             me = threading.get_ident()

@@ -172,8 +172,8 @@ class IngestWorker:
         full = False
         last_yield = time.perf_counter()
         while True:
-            if not room & 127:
-                last_yield = pause(last_yield, YIELD_EVERY)   # a query in flight: let it run
+            if not room & 31:
+                last_yield = pause(last_yield, YIELD_EVERY)   # a query: let it run, or answer it
             if item is None:
                 if at >= len(sources):
                     break
@@ -249,7 +249,7 @@ class IngestWorker:
                 # Light load: let samples gather in zenoh's channel for up to MAX_WAIT
                 # (bigger groups per session, one update each; 200 wake-ups a second
                 # at most, so an idle worker barely touches the GIL).
-                self._wake.wait(MAX_WAIT)
+                self.handoff.wait(self._wake, MAX_WAIT)   # queries are answered meanwhile
                 full = self._pull()
             if not q:
                 if self._stop.is_set():
@@ -292,7 +292,10 @@ class IngestWorker:
         by_key: dict[str, list[bytes]] = {}
         from_sources: list[SourcePayload] = []
         source_type = SourcePayload
-        for key, payload in batch:
+        pause = self._yield
+        for i, (key, payload) in enumerate(batch):
+            if not i & 1023:
+                pause()                       # a query: answer it (a pass can be 20 000)
             if type(payload) is source_type:
                 from_sources.append(payload)      # type: ignore[arg-type]
                 continue

@@ -15,7 +15,7 @@ the next sample) are lookups.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from frisch import estimators
 
@@ -65,7 +65,11 @@ def pass_chunks(sessions: Sequence[Session]) -> list[list[Session]]:
     return chunks
 
 
-def prime(chunk: Sequence[Session]) -> None:
+def _nothing() -> None:
+    pass
+
+
+def prime(chunk: Sequence[Session], between: Callable[[], None] = _nothing) -> None:
     """Solve the stale estimates of ``chunk`` (one kind class) in one batched call.
 
     One session lock at a time, never several: each session's inputs are read
@@ -73,20 +77,24 @@ def prime(chunk: Sequence[Session]) -> None:
     ingest worker meanwhile waits for none of them), and each estimate is
     stored under its lock only if the session's version (and estimator) is still
     the one its inputs were read at: an estimate is always of one consistent
-    state.
+    state. ``between`` runs between two sessions and before the solve, with no
+    lock held (the publication pass's pause: a 64-session chunk takes a few ms).
     """
     taken = []
     for sess in chunk:
+        between()
         with sess.lock:
             if sess.estimate_is_stale():
                 est = sess.estimator
                 taken.append((sess, est, sess.version, est.batch_inputs()))
     if not taken:
         return
+    between()
     t0 = time.thread_time()
     solved = type(taken[0][1]).solve_batch([inputs for *_, inputs in taken])
     share = (time.thread_time() - t0) / len(taken)
     for (sess, est, version, inputs), result in zip(taken, solved, strict=True):
+        between()
         with sess.lock:
             if sess.version != version or sess.estimator is not est \
                     or not sess.estimate_is_stale():

@@ -228,19 +228,24 @@ class Publisher:
         self._declarable = DECLARE_PER_PASS
         last_yield = time.perf_counter()
         pause = self.handoff.pause            # a query in flight: let it take the GIL
+
+        def between() -> None:
+            nonlocal last_yield
+            last_yield = pause(last_yield, YIELD_EVERY)
+
         reg = self.registry
         for chunk in pass_chunks(due):
             if self._stop.is_set():
                 break
-            last_yield = pause(last_yield, YIELD_EVERY)
+            between()
             if len(chunk) > 1:
                 try:
-                    prime(chunk)       # one batched solve; the puts below are lookups
+                    prime(chunk, between)   # one batched solve; the puts below are lookups
                 except Exception as exc:
                     reg.count_error("internal")
                     logs.log("prime_failed", "error", code="internal", message=repr(exc))
             for sess in chunk:
-                last_yield = pause(last_yield, YIELD_EVERY)
+                between()
                 lag = max(lag, self._publish(z, sess, t0, json_wanted))
         self.lag = lag
         self.cycle = time.time() - t0

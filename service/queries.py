@@ -30,6 +30,7 @@ from . import logs
 from .config import DaemonConfig
 from .errors import DaemonError
 from .handoff import Handoff
+from .inbox import QueryInbox
 from .parameters import flag_param, float_param, int_param, items, param
 from .registry import Registry
 from .replies import (
@@ -43,7 +44,7 @@ from .replies import (
     estimate_payloads,
     session_config,
 )
-from .session import Session
+from .session import SLOW_ESTIMATE, Session
 from .sources import split_source
 
 MAX_AGE_LIMIT = 3600.0     # seconds: the largest ?max_age= an estimate query may ask for
@@ -73,13 +74,23 @@ class Queries:
         self.max_payload_bytes = config.limits.max_payload_bytes
         self._status = status
         self._entities: list[Any] = []
+        self.inbox: QueryInbox | None = None   # inline_queries: @estimate through a channel
+        self._inline = config.inline_queries
 
     # -------------------------------------------------------------- lifecycle
     def declare(self, z: zenoh.Session) -> None:
         """Declare every queryable on ``z`` (``@estimate`` first, status last)."""
         p = self.prefix
-        self._entities.append(z.declare_queryable(wire.channel_key(p, "**", "estimate"),
-                                                  self._timed("estimate", self.on_estimate)))
+        estimate = self._timed("estimate", self.on_estimate)
+        if self._inline:
+            # answered by the loops that hold the GIL, at their pauses (.inbox)
+            self.inbox = QueryInbox(estimate, self.cheap_estimate)
+            self.inbox.declare(z, wire.channel_key(p, "**", "estimate"))
+            self.handoff.poll = self.inbox.poll
+            self.handoff.wait = self.inbox.wait
+        else:
+            self._entities.append(z.declare_queryable(wire.channel_key(p, "**", "estimate"),
+                                                      estimate))
         for channel in LIFECYCLE:
             handler = self._timed(channel, getattr(self, f"on_{channel}"))
             self._entities.append(z.declare_queryable(wire.channel_key(p, "**", channel),
@@ -104,6 +115,11 @@ class Queries:
         return timed
 
     def undeclare(self) -> None:
+        inbox, self.inbox = self.inbox, None
+        if inbox is not None:
+            self.handoff.poll = None
+            self.handoff.wait = type(self.handoff)().wait
+            inbox.stop()
         for ent in reversed(self._entities):
             try:
                 ent.undeclare()
@@ -152,6 +168,22 @@ class Queries:
                 logs.log("internal_error", "error", code="internal", message=repr(exc),
                          trace=traceback.format_exc(limit=3))
                 self._reply_err(query, "internal", repr(exc))
+
+    def status(self) -> dict[str, Any]:
+        """The ``queries`` part of the daemon's status: who answered ``@estimate`` queries."""
+        inbox = self.inbox
+        if inbox is None:
+            return {"queries": {"inline_queries": self._inline}}
+        return {"queries": {"inline_queries": True, **inbox.status()}}
+
+    def cheap_estimate(self, query: zenoh.Query) -> bool:
+        """Whether a loop may answer ``query`` at its pause (:mod:`.inbox`): none of its
+        sessions has an estimate timed at ``SLOW_ESTIMATE`` or more."""
+        try:
+            matched = self.registry.matching(str(query.key_expr), "estimate")
+        except Exception:           # on_estimate replies the error; cheap to do
+            return True
+        return all(s.estimate_cost < SLOW_ESTIMATE for s in matched)
 
     def _stretch(self, matched: list[Session]) -> AbstractContextManager[None]:
         """Urgent (:meth:`.Handoff.urgent`: ingest and publications wait for it) when the

@@ -57,6 +57,7 @@ BAD_FILES = [
     ("zenoh-list", '{"zenoh": ["mode"]}', "zenoh"),
     ("demo-string", '{"demo": "yes"}', "demo"),
     ("multicast-int", '{"multicast_scouting": 1}', "multicast_scouting"),
+    ("inline-queries-string", '{"inline_queries": "yes"}', "inline_queries"),
     ("log-level-unknown", '{"log_level": "verbose"}', "log_level"),
     ("metrics-no-port", '{"metrics": "localhost"}', "metrics"),
     ("snapshot-missing-dir", '{"snapshot": "/nonexistent-frisch-dir/x/s.snapshot"}',
