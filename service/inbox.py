@@ -14,15 +14,18 @@ hold the GIL take them out at their pauses (:meth:`QueryInbox.poll`, from
 answer them on the spot. A query then waits for the loop's next pause, at
 most a few hundred µs, instead of for the GIL.
 
-A query whose sessions are slow to solve (an estimate timed at
-``SLOW_ESTIMATE`` or more, up to its 1 s budget) would stall ingest for
-every session if a loop answered it, so a loop hands it to the inbox's own
-thread. That thread also takes what waits every ``SERVE_EVERY``, which bounds
-the gaps between the loops' pauses (a worker gathering samples, a snapshot
-holding the GIL). When no loop has paused for ``IDLE_AFTER``, it waits in the
-channel's blocking ``recv()`` instead (no wake-ups at all while the daemon is
+A query that a loop should not answer (``cheap(query)`` false: a wildcard
+over many sessions, whose 1 000 replies take ~13 ms, or a session whose
+estimate takes ``SLOW_ESTIMATE`` or more, up to its 1 s budget) would hold
+up ingest for every session, so a loop hands it to the inbox's own thread
+and wakes it. That thread also answers what waits when no loop paused for
+``SERVE_AFTER`` (it looks every ``SERVE_EVERY``): a stretch without pauses,
+a stall. Answering sooner made it the slowest path, fighting the loops for
+the GIL. When no loop has paused for ``IDLE_AFTER``, it waits in the
+channel's blocking ``recv()`` instead (no wake-ups while the daemon is
 idle), and the loops leave the channel alone until it is back; so the first
-query after idle is answered as a callback's was.
+query after idle is answered as a callback's was. The worker's gather wait
+(:meth:`QueryInbox.wait`) looks every ``WAIT_SLICE`` meanwhile.
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ from . import logs
 
 CAPACITY = 1024       # queries waiting in zenoh's channel; more wait in zenoh's reception
 SERVE_EVERY = 0.001   # seconds between the inbox thread's own looks while loops run
-SERVE_AFTER = 0.003
+SERVE_AFTER = 0.003   # seconds without a loop's look before that thread answers itself
 WAIT_SLICE = 0.0005   # seconds: a loop's wait (the worker's gather) looks this often
 IDLE_AFTER = 0.05     # seconds without a loop's pause before the inbox thread blocks
 
@@ -67,6 +70,7 @@ class QueryInbox:
         self._active_at = time.perf_counter()   # the last loop pause
         self._looked_at = 0.0                   # the last look by a loop (pause or wait)
         self._stopped = threading.Event()
+        self._handed = threading.Event()     # a loop handed a query over: wake the thread
         self._thread = threading.Thread(target=self._serve, name="frischd-queries",
                                         daemon=True)
         self.inline = 0      # queries answered by a loop at its pause
@@ -136,6 +140,7 @@ class QueryInbox:
                 return
             if inline and not self._cheap(query):
                 self._slow.append(query)
+                self._handed.set()     # the inbox's thread takes it now, not at its tick
                 continue
             if inline:
                 self.inline += 1
@@ -171,7 +176,9 @@ class QueryInbox:
                 self.threaded += 1
                 self._answer(query)
                 continue
-            time.sleep(SERVE_EVERY)
+            if self._handed.wait(SERVE_EVERY):
+                self._handed.clear()
+                continue                         # answer what was handed over first
             if time.perf_counter() - max(self._active_at, self._looked_at) < SERVE_AFTER:
                 continue         # a loop looked meanwhile: it answers, without a GIL handoff
             with self._lock:

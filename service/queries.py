@@ -177,13 +177,17 @@ class Queries:
         return {"queries": {"inline_queries": True, **inbox.status()}}
 
     def cheap_estimate(self, query: zenoh.Query) -> bool:
-        """Whether a loop may answer ``query`` at its pause (:mod:`.inbox`): none of its
-        sessions has an estimate timed at ``SLOW_ESTIMATE`` or more."""
+        """Whether a loop may answer ``query`` at its pause (:mod:`.inbox`): it matches one
+        session, whose estimate is not timed at ``SLOW_ESTIMATE`` or more. A wildcard over
+        many goes to the inbox's thread: its replies (1 000 take ~13 ms) would hold up
+        ingest for all sessions, and as an urgent handler (:meth:`.Handoff.urgent`) it gets
+        half of the loops' time anyway; answered inline, ``wildcard-busy``'s per-session
+        variants had stalls of ~100 ms (docs/figures.md)."""
         try:
             matched = self.registry.matching(str(query.key_expr), "estimate")
         except Exception:           # on_estimate replies the error; cheap to do
             return True
-        return all(s.estimate_cost < SLOW_ESTIMATE for s in matched)
+        return len(matched) <= 1 and all(s.estimate_cost < SLOW_ESTIMATE for s in matched)
 
     def _stretch(self, matched: list[Session]) -> AbstractContextManager[None]:
         """Urgent (:meth:`.Handoff.urgent`: ingest and publications wait for it) when the

@@ -49,6 +49,14 @@ def sessions() -> Iterator[tuple[zenoh.Session, zenoh.Session]]:
         server.close()
 
 
+@pytest.fixture()
+def loops_only(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The inbox's thread neither blocks in recv() nor answers on its own: only a loop
+    (or a hand-over) answers, whatever the machine's load does to the loop's timing."""
+    monkeypatch.setattr(inbox_module, "IDLE_AFTER", 600.0)
+    monkeypatch.setattr(inbox_module, "SERVE_AFTER", 600.0)
+
+
 class Recorder:
     """A handler that replies with the name of the thread that answered."""
 
@@ -84,28 +92,23 @@ class Loop:
         self.thread.start()
         return self
 
-    def first(self, client: zenoh.Session) -> None:
-        """The first query after idle: the inbox's thread was blocked in recv() and takes
-        it (as a callback would); then it sees the loop running and leaves the rest."""
-        assert _get(client) in (["frischd-queries"], ["test-loop"])
 
     def __exit__(self, *exc: object) -> None:
         self.stop.set()
         self.thread.join(10)
 
 
-def test_a_running_loop_answers_the_query_at_its_pause(sessions) -> None:
+def test_a_running_loop_answers_the_query_at_its_pause(sessions, loops_only) -> None:
     server, client = sessions
     handler = Recorder()
     inbox = QueryInbox(handler, lambda q: True)
     inbox.declare(server, KEY)
     try:
         time.sleep(0.3)
-        with Loop(inbox) as loop:
-            loop.first(client)
+        with Loop(inbox):
             for _ in range(5):
                 assert _get(client) == ["test-loop"]
-        assert inbox.status()["inline"] >= 5 and inbox.status()["threaded"] <= 1
+        assert inbox.status() == {"inline": 5, "threaded": 0, "handed_over": 0}
     finally:
         inbox.stop()
 
@@ -124,38 +127,36 @@ def test_with_no_loop_running_the_inbox_thread_answers(sessions) -> None:
         inbox.stop()
 
 
-def test_a_slow_query_is_handed_to_the_inbox_thread_not_answered_by_the_loop(sessions) -> None:
+def test_a_slow_query_is_handed_to_the_inbox_thread_not_answered_by_the_loop(
+        sessions, loops_only) -> None:
     server, client = sessions
     handler = Recorder()
     inbox = QueryInbox(handler, lambda q: not str(q.key_expr).endswith("/slow"))
     inbox.declare(server, KEY)
     try:
         time.sleep(0.3)
-        with Loop(inbox) as loop:
-            loop.first(client)
-            before = inbox.status()
+        with Loop(inbox):
             assert _get(client, "inbox-test/slow") == ["frischd-queries"]
             assert _get(client, "inbox-test/fast") == ["test-loop"]
-        after = inbox.status()
-        assert after["threaded"] - before["threaded"] == 1
-        assert after["inline"] - before["inline"] == 1
+        assert inbox.status() == {"inline": 1, "threaded": 1, "handed_over": 0}
     finally:
         inbox.stop()
 
 
-def test_a_loop_that_stops_pausing_does_not_strand_a_query(sessions) -> None:
+def test_a_loop_that_stops_pausing_does_not_strand_a_query(sessions, monkeypatch) -> None:
+    monkeypatch.setattr(inbox_module, "IDLE_AFTER", 600.0)     # never blocks in recv()
     server, client = sessions
     handler = Recorder()
     inbox = QueryInbox(handler, lambda q: True)
     inbox.declare(server, KEY)
     try:
         time.sleep(0.3)
-        with Loop(inbox) as loop:
-            loop.first(client)
-            assert _get(client) == ["test-loop"]
-        # the loop just stopped (a long stretch, a stall): the inbox thread is not blocked
-        # in recv() yet, and answers within its own period
+        with Loop(inbox):
+            time.sleep(0.1)
+        # the loop stopped (a long stretch, a stall) and the inbox's thread is not blocked
+        # in recv(): it answers on its own once no loop paused for SERVE_AFTER
         assert _get(client) == ["frischd-queries"]
+        assert inbox.status() == {"inline": 0, "threaded": 1, "handed_over": 0}
     finally:
         inbox.stop()
 
@@ -172,7 +173,8 @@ def test_stop_ends_the_inbox_thread_blocked_in_recv(sessions) -> None:
     inbox.poll()                                 # a loop's pause after stop: nothing
 
 
-def test_a_handler_that_raises_leaves_the_inbox_answering(sessions, monkeypatch) -> None:
+def test_a_handler_that_raises_leaves_the_inbox_answering(sessions, loops_only,
+                                                          monkeypatch) -> None:
     server, client = sessions
     logged: list[str] = []
     monkeypatch.setattr(inbox_module.logs, "log", lambda event, *a, **kw: logged.append(event))
@@ -188,8 +190,7 @@ def test_a_handler_that_raises_leaves_the_inbox_answering(sessions, monkeypatch)
     inbox.declare(server, KEY)
     try:
         time.sleep(0.3)
-        with Loop(inbox) as loop:
-            loop.first(client)
+        with Loop(inbox):
             assert _get(client, "inbox-test/bad") == []     # no reply, zenoh's final only
             assert _get(client) == ["test-loop"]
         assert logged == ["internal_error"]
@@ -225,3 +226,20 @@ def test_the_loops_answer_queries_only_where_they_hold_no_session_lock() -> None
     assert d.registry.counters["samples"] == 30 * 80
     assert d.registry.counters["publications"] == 80        # the passes published each
     assert len(held) > 100 and max(held) == 0
+
+
+class FakeQuery:
+    def __init__(self, key: str) -> None:
+        self.key_expr = key
+
+
+def test_a_loop_answers_one_cheap_session_and_hands_over_wildcards_and_slow_ones() -> None:
+    d = Daemon(DaemonConfig(listen=[], id="inbox-cheap"))
+    for name in ("w/a", "w/b", "w/slow"):
+        d.registry.add(name, "bbrf", {"n": 3, "m": 20})
+    d.registry.get("w/slow").estimate_cost = 0.02          # timed at 20 ms
+    cheap = d.queries.cheap_estimate
+    assert cheap(FakeQuery("frisch/w/a/@estimate"))
+    assert cheap(FakeQuery("frisch/w/none/@estimate"))     # no session: an empty reply
+    assert not cheap(FakeQuery("frisch/w/*/@estimate"))    # a wildcard over three
+    assert not cheap(FakeQuery("frisch/w/slow/@estimate"))
