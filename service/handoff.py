@@ -23,6 +23,14 @@ count on the forced switch alone: a loop that releases and retakes the GIL in
 its zenoh and lock calls resets the waiter's timeout each time, and queries
 starved without yields: p99 18.6 ms, issue 12's records.)
 
+With ``inline_queries`` (the default), ``@estimate`` queries do not wait for
+the GIL at all: :meth:`Handoff.pause` first lets the loop answer the ones
+waiting in the query inbox's channel (:mod:`.inbox`, ``poll``), which is why
+every pause must come where the loop holds no session lock. The yields then
+serve the handlers that still run on other threads: the lifecycle and status
+callbacks, and the wildcards and slow sessions that the inbox's thread
+answers.
+
 A handler that replies for many sessions (a wildcard, a ``?bundle``) gives the
 GIL back at every ``reply`` and retook it against a busy loop ~100-300 µs
 later each time: 1 000 replies took 0.3 s. Around such a stretch it is

@@ -64,6 +64,10 @@ INGEST_COUNTERS = {"backpressure_waits": "Ingest passes that left samples waitin
                    "run_messages": "Samples messages decoded as one publisher's consecutive "
                                    "run (the fast path)."}
 
+# the status's ``queries`` figures (with inline_queries): who answered @estimate queries
+QUERY_COUNTERS = {"inline": "@estimate queries answered by a loop at its pause.",
+                  "threaded": "@estimate queries answered by the query inbox's own thread."}
+
 
 class Metrics:
     """Rates of ``registry``'s counters, and the Prometheus registry of one daemon.
@@ -245,6 +249,10 @@ class DaemonCollector(Collector):
             else:
                 yield _gauge(f"frisch_ingest_{key}", f"Ingest figure {key} of the status.",
                              value)
+        answered = st.get("queries") or {}
+        for key, text in QUERY_COUNTERS.items():
+            if key in answered:
+                yield CounterMetricFamily(f"frisch_queries_{key}", text, value=answered[key])
         snap = st.get("snapshot")
         if snap is not None:
             yield _gauge("frisch_snapshot_age_seconds",

@@ -94,6 +94,10 @@ def test_metrics_on_ipv4_with_process_histograms_ingest_and_build_info() -> None
     assert "frisch_ingest_backpressure_waits_total" in val
     assert val["frisch_ingest_busy_seconds_total"] > 0
     assert fam["frisch_ingest_run_messages"].type == "counter"      # monotonic, not a gauge
+    # who answered the @estimate queries (the inbox): every one counted once
+    assert st["queries"]["inline_queries"] is True
+    answered = val["frisch_queries_inline_total"] + val["frisch_queries_threaded_total"]
+    assert answered == val['frisch_query_seconds_count{channel="estimate"}'] >= 1
     # version and zenoh id, in the status and in the info line
     assert st["version"] == frisch.__version__ and len(st["zenoh_id"]) >= 16
     build = [k for k in val if k.startswith("frisch_build_info{")]
