@@ -6,10 +6,11 @@ sends the queries.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
@@ -75,6 +76,20 @@ def _get(client: zenoh.Session, key: str = "inbox-test/a") -> list[str]:
             if r.ok is not None]
 
 
+@contextlib.contextmanager
+def declared(server: zenoh.Session, handle: Callable[[zenoh.Query], None] | None = None,
+             cheap: Callable[[zenoh.Query], bool] = lambda q: True,
+             settle: float = 0.3) -> Iterator[QueryInbox]:
+    """An inbox on ``server``, given ``settle`` seconds for its queryable to be known."""
+    inbox = QueryInbox(handle or Recorder(), cheap)
+    inbox.declare(server, KEY)
+    try:
+        time.sleep(settle)
+        yield inbox
+    finally:
+        inbox.stop()
+
+
 class Loop:
     """A loop thread that pauses every 100 µs, as the ingest worker does."""
 
@@ -100,65 +115,42 @@ class Loop:
 
 def test_a_running_loop_answers_the_query_at_its_pause(sessions, loops_only) -> None:
     server, client = sessions
-    handler = Recorder()
-    inbox = QueryInbox(handler, lambda q: True)
-    inbox.declare(server, KEY)
-    try:
-        time.sleep(0.3)
+    with declared(server) as inbox:
         with Loop(inbox):
             for _ in range(5):
                 assert _get(client) == ["test-loop"]
         assert inbox.status() == {"inline": 5, "threaded": 0, "handed_over": 0}
-    finally:
-        inbox.stop()
 
 
 def test_with_no_loop_running_the_inbox_thread_answers(sessions) -> None:
     server, client = sessions
-    handler = Recorder()
-    inbox = QueryInbox(handler, lambda q: True)
-    inbox.declare(server, KEY)
-    try:
-        time.sleep(IDLE_AFTER + 0.3)        # nobody paused: the thread waits in recv()
+    # nobody paused: the thread waits in recv()
+    with declared(server, settle=IDLE_AFTER + 0.3) as inbox:
         assert _get(client) == ["frischd-queries"]
         assert _get(client, "inbox-test/b/c") == ["frischd-queries"]
         assert inbox.status() == {"inline": 0, "threaded": 2, "handed_over": 0}
-    finally:
-        inbox.stop()
 
 
 def test_a_slow_query_is_handed_to_the_inbox_thread_not_answered_by_the_loop(
         sessions, loops_only) -> None:
     server, client = sessions
-    handler = Recorder()
-    inbox = QueryInbox(handler, lambda q: not str(q.key_expr).endswith("/slow"))
-    inbox.declare(server, KEY)
-    try:
-        time.sleep(0.3)
+    with declared(server, cheap=lambda q: not str(q.key_expr).endswith("/slow")) as inbox:
         with Loop(inbox):
             assert _get(client, "inbox-test/slow") == ["frischd-queries"]
             assert _get(client, "inbox-test/fast") == ["test-loop"]
         assert inbox.status() == {"inline": 1, "threaded": 1, "handed_over": 0}
-    finally:
-        inbox.stop()
 
 
 def test_a_loop_that_stops_pausing_does_not_strand_a_query(sessions, monkeypatch) -> None:
     monkeypatch.setattr(inbox_module, "IDLE_AFTER", 600.0)     # never blocks in recv()
     server, client = sessions
-    handler = Recorder()
-    inbox = QueryInbox(handler, lambda q: True)
-    inbox.declare(server, KEY)
-    try:
-        time.sleep(0.3)
+    with declared(server) as inbox:
         with Loop(inbox):
             time.sleep(0.1)
         # the loop stopped (a long stretch, a stall) and the inbox's thread is not blocked
         # in recv(): it answers on its own once no loop paused for SERVE_AFTER
         assert _get(client) == ["frischd-queries"]
         assert inbox.status() == {"inline": 0, "threaded": 1, "handed_over": 0}
-    finally:
-        inbox.stop()
 
 
 def test_stop_ends_the_inbox_thread_blocked_in_recv(sessions) -> None:
@@ -186,16 +178,10 @@ def test_a_handler_that_raises_leaves_the_inbox_answering(sessions, loops_only,
                 raise RuntimeError("bug")
         ok(query)
 
-    inbox = QueryInbox(flaky, lambda q: True)
-    inbox.declare(server, KEY)
-    try:
-        time.sleep(0.3)
-        with Loop(inbox):
-            assert _get(client, "inbox-test/bad") == []     # no reply, zenoh's final only
-            assert _get(client) == ["test-loop"]
-        assert logged == ["internal_error"]
-    finally:
-        inbox.stop()
+    with declared(server, flaky) as inbox, Loop(inbox):
+        assert _get(client, "inbox-test/bad") == []     # no reply, zenoh's final only
+        assert _get(client) == ["test-loop"]
+    assert logged == ["internal_error"]
 
 
 def test_the_loops_answer_queries_only_where_they_hold_no_session_lock() -> None:
