@@ -25,7 +25,7 @@ starved without yields: p99 18.6 ms, issue 12's records.)
 
 With ``inline_queries`` (the default), ``@estimate`` queries do not wait for
 the GIL at all: :meth:`Handoff.pause` first lets the loop answer the ones
-waiting in the query inbox's channel (:mod:`.inbox`, ``poll``), which is why
+waiting in the query inbox's channel (:mod:`.inbox`, ``Handoff.inbox``), which is why
 every pause must come where the loop holds no session lock. The yields then
 serve the handlers that still run on other threads: the lifecycle and status
 callbacks, and the wildcards and slow sessions that the inbox's thread
@@ -45,15 +45,15 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .inbox import QueryInbox
 
 IDLE_EVERY = 0.001     # seconds of a loop's work between yields while no handler is in flight
 URGENT_WAIT = 0.02     # seconds a loop waits at most for an urgent handler (then works as long)
-
-
-def _event_wait(event: threading.Event, timeout: float) -> bool:
-    return event.wait(timeout)
 
 
 class Handoff:
@@ -67,12 +67,9 @@ class Handoff:
         self._calm = threading.Event()          # set while no handler is urgent
         self._calm.set()
         self._next_wait: dict[int, float] = {}  # loop thread -> when it may wait again
-        #: called at every pause (no session lock held): answers the queries that wait
-        #: in a channel (:meth:`.QueryInbox.poll`), when the daemon has an inbox
-        self.poll: Callable[[], None] | None = None
-        #: ``wait(event, timeout)`` for a loop with nothing to do for a moment, answering
-        #: queries meanwhile (:meth:`.QueryInbox.wait`); ``event.wait`` without an inbox
-        self.wait: Callable[[threading.Event, float], bool] = _event_wait
+        #: the query inbox whose waiting queries the loops answer at every pause (no
+        #: session lock held: :meth:`.QueryInbox.poll`), when the daemon has one
+        self.inbox: QueryInbox | None = None
 
     @contextmanager
     def handler(self) -> Iterator[None]:
@@ -102,13 +99,20 @@ class Handoff:
         """Whether a handler is in flight (and may be waiting for the GIL)."""
         return bool(self._active)
 
+    def idle(self, event: threading.Event, timeout: float) -> bool:
+        """``event.wait(timeout)`` for a loop with nothing to do for a moment (the worker
+        gathering samples), answering the inbox's queries meanwhile
+        (:meth:`.QueryInbox.wait`)."""
+        inbox = self.inbox
+        return event.wait(timeout) if inbox is None else inbox.wait(event, timeout)
+
     def pause(self, last: float, every: float) -> float:
         """Yield the GIL (``time.sleep(0)``) if ``every`` seconds passed since ``last`` (a
         ``perf_counter``) while a handler is in flight, or ``IDLE_EVERY`` while none is;
         returns the new ``last``."""
-        poll = self.poll
-        if poll is not None:
-            poll()
+        inbox = self.inbox
+        if inbox is not None:
+            inbox.poll()
         now = time.perf_counter()
         if self._urgent:
             me = threading.get_ident()

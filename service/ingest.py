@@ -249,7 +249,7 @@ class IngestWorker:
                 # Light load: let samples gather in zenoh's channel for up to MAX_WAIT
                 # (bigger groups per session, one update each; 200 wake-ups a second
                 # at most, so an idle worker barely touches the GIL).
-                self.handoff.wait(self._wake, MAX_WAIT)   # queries are answered meanwhile
+                self.handoff.idle(self._wake, MAX_WAIT)   # queries are answered meanwhile
                 full = self._pull()
             if not q:
                 if self._stop.is_set():

@@ -86,8 +86,7 @@ class Queries:
             # answered by the loops that hold the GIL, at their pauses (.inbox)
             self.inbox = QueryInbox(estimate, self.cheap_estimate)
             self.inbox.declare(z, wire.channel_key(p, "**", "estimate"))
-            self.handoff.poll = self.inbox.poll
-            self.handoff.wait = self.inbox.wait
+            self.handoff.inbox = self.inbox
         else:
             self._entities.append(z.declare_queryable(wire.channel_key(p, "**", "estimate"),
                                                       estimate))
@@ -117,8 +116,7 @@ class Queries:
     def undeclare(self) -> None:
         inbox, self.inbox = self.inbox, None
         if inbox is not None:
-            self.handoff.poll = None
-            self.handoff.wait = type(self.handoff)().wait
+            self.handoff.inbox = None
             inbox.stop()
         for ent in reversed(self._entities):
             try:

@@ -194,7 +194,12 @@ def test_the_loops_answer_queries_only_where_they_hold_no_session_lock() -> None
         d.registry.add(name, "bbrf", {"n": 3, "m": 20})
     sessions = [d.registry.get(n) for n in names]
     held: list[int] = []
-    d.ingest.handoff.poll = lambda: held.append(sum(s.lock.locked() for s in sessions))
+
+    class Inbox:                               # records the locks held at each pause
+        def poll(self) -> None:
+            held.append(sum(s.lock.locked() for s in sessions))
+
+    d.ingest.handoff.inbox = Inbox()           # type: ignore[assignment]
 
     class Z:                                   # the publisher's zenoh session, as a recorder
         def put(self, *a: object, **kw: object) -> None:
