@@ -107,9 +107,10 @@ class Handoff:
         return event.wait(timeout) if inbox is None else inbox.wait(event, timeout)
 
     def pause(self, last: float, every: float) -> float:
-        """Yield the GIL (``time.sleep(0)``) if ``every`` seconds passed since ``last`` (a
-        ``perf_counter``) while a handler is in flight, or ``IDLE_EVERY`` while none is;
-        returns the new ``last``."""
+        """Answer the inbox's waiting queries (:meth:`.QueryInbox.poll`), then yield the GIL
+        (``time.sleep(0)``) if ``every`` seconds passed since ``last`` (a ``perf_counter``)
+        while a handler is in flight, or ``IDLE_EVERY`` while none is; returns the new
+        ``last``. Called only where the loop holds no session lock."""
         inbox = self.inbox
         if inbox is not None:
             inbox.poll()
