@@ -43,7 +43,7 @@ from .config import DaemonConfig
 from .handoff import Handoff
 from .prime import batched, pass_chunks, prime
 from .registry import Registry
-from .replies import JSON, MSGPACK, estimate_body, without_stream
+from .replies import JSON, MSGPACK, cache_reply, estimate_body, without_stream
 from .session import SLOW_ESTIMATE, Session
 
 PUBLISH_SHARE = 0.2   # at most this fraction of wall time goes to the loop's publications
@@ -163,8 +163,7 @@ class Publisher:
                 with sess.lock:
                     sess.history.append({"time": body["time"],
                                          "estimate": without_stream(body["estimate"])})
-            payload = zenoh.ZBytes(wire.encode(body))
-            sess.reply_cache = (tag, payload, time.monotonic())
+            payload = cache_reply(sess, tag, wire.encode(body))
             key = reg.keyexpr(sess, "estimate")
             self._put(z, sess.name, key, payload)
             reg.counters["publications"] += 1

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import zenoh
 
@@ -51,6 +51,23 @@ def estimate_body(sess: Session, daemon_id: str, history: int = 0) -> dict[str, 
     return body
 
 
+class CachedReply(NamedTuple):
+    """A session's last encoded estimate reply (``Session.reply_cache``)."""
+
+    tag: tuple[int, int, int]    #: the session's :meth:`.Session.tag` when it was built
+    payload: zenoh.ZBytes        #: the reply, as zenoh sends it (no copy per reply)
+    built: float                 #: ``time.monotonic()`` when it was built (``max_age``)
+    entry: bytes                 #: the session's pair in a ``?bundle``'s ``estimates`` map
+
+
+def cache_reply(sess: Session, tag: tuple[int, int, int], encoded: bytes) -> zenoh.ZBytes:
+    """Keep ``encoded`` (``sess``'s estimate reply at ``tag``) as its cached reply."""
+    payload = zenoh.ZBytes(encoded)
+    sess.reply_cache = CachedReply(tag, payload, time.monotonic(),
+                                   wire.map_entry(sess.name, encoded))
+    return payload
+
+
 def estimate_payload(sess: Session, daemon_id: str, max_age: float = 0.0) -> zenoh.ZBytes:
     """The encoded estimate reply, re-encoded only when the session changed.
 
@@ -66,38 +83,41 @@ def estimate_payload(sess: Session, daemon_id: str, max_age: float = 0.0) -> zen
     """
     tag = sess.tag()                 # read before building: the cache is never staler
     cached = sess.reply_cache
-    if _fresh(cached, tag, max_age):
-        return cached[1]                 # type: ignore[index]
-    payload = zenoh.ZBytes(wire.encode(estimate_body(sess, daemon_id)))
-    sess.reply_cache = (tag, payload, time.monotonic())
-    return payload
+    if _fresh(cached, sess, max_age):
+        return cached.payload            # type: ignore[union-attr]
+    return cache_reply(sess, tag, wire.encode(estimate_body(sess, daemon_id)))
 
 
-def _fresh(cached: tuple | None, tag: tuple, max_age: float, now: float | None = None) -> bool:
-    """Whether a cached reply ``(tag, payload, built at)`` serves a query for ``tag``."""
-    return cached is not None and (cached[0] == tag or (
-        max_age > 0.0 and (time.monotonic() if now is None else now) - cached[2] <= max_age))
+def _fresh(cached: CachedReply | None, sess: Session, max_age: float,
+           now: float | None = None) -> bool:
+    """Whether ``sess``'s cached reply serves a query: young enough for ``max_age`` (looked
+    at first: no tag needed), or built at the session's current tag."""
+    if cached is None:
+        return False
+    if max_age > 0.0 and (time.monotonic() if now is None else now) - cached.built <= max_age:
+        return True
+    return cached.tag == sess.tag()
 
 
-def estimate_payloads(sessions: Sequence[Session], daemon_id: str, max_age: float = 0.0
-                      ) -> list[zenoh.ZBytes]:
-    """:func:`estimate_payload` of every one of ``sessions`` (a wildcard's replies).
+def cached_replies(sessions: Sequence[Session], daemon_id: str, max_age: float = 0.0
+                   ) -> list[CachedReply]:
+    """A fresh cached reply (:func:`estimate_payload`) of every one of ``sessions``.
 
     One look at each cached reply; the sessions whose cached reply would not do,
     of a kind with a batched solve (``bbrf``), are solved in batched calls first
     (:func:`.prime`, a chunk at a time: the same numbers, a fraction of the cost
     of one ``estimate()`` each), and only those are built and encoded. Every
-    payload is built before the caller sends the first: each send gives the GIL
+    reply is built before the caller sends the first: each send gives the GIL
     back, and samples applied meanwhile would make the next sessions stale
     again.
     """
     now = time.monotonic()
-    out: list[zenoh.ZBytes | None] = []
+    out: list[CachedReply | None] = []
     stale: list[int] = []
     for i, sess in enumerate(sessions):
         cached = sess.reply_cache
-        if _fresh(cached, sess.tag(), max_age, now):
-            out.append(cached[1])                # type: ignore[index]
+        if _fresh(cached, sess, max_age, now):
+            out.append(cached)
         else:
             out.append(None)
             stale.append(i)
@@ -106,8 +126,16 @@ def estimate_payloads(sessions: Sequence[Session], daemon_id: str, max_age: floa
             if len(chunk) > 1:
                 prime(chunk)
         for i in stale:
-            out[i] = estimate_payload(sessions[i], daemon_id, max_age)
+            sess = sessions[i]
+            estimate_payload(sess, daemon_id, max_age)
+            out[i] = sess.reply_cache
     return out                               # type: ignore[return-value]
+
+
+def estimate_payloads(sessions: Sequence[Session], daemon_id: str, max_age: float = 0.0
+                      ) -> list[zenoh.ZBytes]:
+    """The reply payloads of :func:`cached_replies` (a wildcard's replies, one a session)."""
+    return [c.payload for c in cached_replies(sessions, daemon_id, max_age)]
 
 
 def estimate_bundle(sessions: Sequence[Session], daemon_id: str, max_age: float = 0.0,
@@ -116,22 +144,25 @@ def estimate_bundle(sessions: Sequence[Session], daemon_id: str, max_age: float 
 
     ``{count, v, daemon, estimates: {name: <the session's @estimate reply body>}}``
     (``count`` first, so a client can read it without decoding the bodies).
-    In msgpack the bodies are the cached reply bytes spliced in as they are
-    (no decode, no re-encode), so a bundle of 1 000 quiet sessions costs one
-    ``reply`` instead of 1 000 (each of which gives the GIL back and waits to
-    take it again while ingest runs).
+    In msgpack the map's pairs are the cached replies' entries, name and reply
+    already encoded (:class:`CachedReply`), joined as they are: no decode, no
+    re-encode, no copy out of zenoh's bytes, so a bundle of 1 000 quiet sessions
+    costs one join and one ``reply`` instead of 1 000 replies (each of which gives
+    the GIL back and waits to take it again while ingest runs).
     """
-    payloads = estimate_payloads(sessions, daemon_id, max_age)
+    replies = cached_replies(sessions, daemon_id, max_age)
     if fmt == "json":
         return wire.encode_json({
             "count": len(sessions), "v": wire.VERSION, "daemon": daemon_id,
-            "estimates": {s.name: wire.decode(p.to_bytes())
-                          for s, p in zip(sessions, payloads, strict=True)}}), JSON
-    enc = wire.encode
-    bodies = [(s.name, p.to_bytes()) for s, p in zip(sessions, payloads, strict=True)]
-    return wire.encode_map([("count", enc(len(sessions))), ("v", enc(wire.VERSION)),
-                            ("daemon", enc(daemon_id)),
-                            ("estimates", wire.encode_map(bodies))]), MSGPACK
+            "estimates": {s.name: wire.decode(c.payload.to_bytes())
+                          for s, c in zip(sessions, replies, strict=True)}}), JSON
+    enc, entry = wire.encode, wire.map_entry
+    # the estimates map's pairs are spliced in after its header: one join, so the bodies
+    # are copied once (each copy of ~0.7 MB costs ~0.4 ms of page faults on this machine)
+    return b"".join([wire.map_header(4), entry("count", enc(len(sessions))),
+                     entry("v", enc(wire.VERSION)), entry("daemon", enc(daemon_id)),
+                     entry("estimates", wire.map_header(len(replies))),
+                     *[c.entry for c in replies]]), MSGPACK
 
 
 def session_config(sess: Session) -> dict[str, Any]:

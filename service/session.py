@@ -11,11 +11,14 @@ import contextlib
 import threading
 import time
 from collections.abc import Iterable, Iterator
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from frisch import estimators, wire
+
+if TYPE_CHECKING:
+    from .replies import CachedReply
 
 SLOW_ESTIMATE = 0.005   # seconds: slower estimates are solved outside the session lock
 SOLVE_BUDGET = 1.0      # seconds: a solve beyond it is flagged ``solve_budget`` ...
@@ -181,7 +184,7 @@ class Session:
         self.estimate_cost = 0.0
         self.solve_after = 0.0         # monotonic time before which an over-budget kind waits
         self.keyexprs: dict[str, Any] = {}   # channel -> zenoh.KeyExpr (Registry.keyexpr)
-        self.reply_cache: tuple | None = None  # (stream tag, encoded reply, monotonic built)
+        self.reply_cache: CachedReply | None = None  # the last reply built (replies.py)
         self.state_bytes = 0           # estimator state size at creation (limits)
         self.source: dict[str, str] | None = None  # {source, source_format}: service/sources.py
 
@@ -352,8 +355,8 @@ class Session:
         table, history ring (encoded) and the cached reply."""
         reply = self.reply_cache
         pubs = sum(len(p) + PUB_ENTRY_BYTES for p in list(self.publishers))
-        return (self.state_bytes + pubs
-                + self.history.nbytes + (len(reply[1]) if reply is not None else 0))
+        cached = len(reply.payload) + len(reply.entry) if reply is not None else 0
+        return self.state_bytes + pubs + self.history.nbytes + cached
 
     def reset(self) -> None:
         with self.lock:

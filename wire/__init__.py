@@ -29,6 +29,8 @@ from .codec import (
     encode,
     encode_error,
     encode_map,
+    map_entry,
+    map_header,
 )
 from .keys import (
     CHANNELS,
@@ -79,6 +81,8 @@ __all__ = [
     "encode_json",
     "encode_map",
     "encode_samples",
+    "map_entry",
+    "map_header",
     "parse_samples",
     "parse_samples_run",
     "reply_format",

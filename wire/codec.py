@@ -69,12 +69,22 @@ def encode_map(items: list[tuple[Any, bytes]]) -> bytes:
     >>> decode(encode_map([("a", encode([1, 2])), ("b", encode({"c": 3}))]))
     {'a': [1, 2], 'b': {'c': 3}}
     """
-    pack = _HEADERS.pack           # str keys: the bytes encode() gives, without a Packer each
-    parts = [_HEADERS.pack_map_header(len(items))]
-    for key, value in items:
-        parts.append(pack(key) if type(key) is str else encode(key))
-        parts.append(value)
-    return b"".join(parts)
+    return b"".join([map_header(len(items)), *[map_entry(key, value) for key, value in items]])
+
+
+def map_header(n: int) -> bytes:
+    """The header of a msgpack map of ``n`` pairs; its pairs (:func:`map_entry`) follow it.
+
+    >>> decode(map_header(2) + map_entry("a", encode(1)) + map_entry(2, encode("b")))
+    {'a': 1, 2: 'b'}
+    """
+    return _HEADERS.pack_map_header(n)
+
+
+def map_entry(key: Any, value: bytes) -> bytes:
+    """One pair of a msgpack map, its ``value`` already encoded (after :func:`map_header`)."""
+    # str keys: the bytes encode() gives, without a Packer each
+    return (_HEADERS.pack(key) if type(key) is str else encode(key)) + value
 
 
 _HEADERS = msgpack.Packer(use_bin_type=True)

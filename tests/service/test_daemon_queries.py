@@ -114,8 +114,7 @@ def test_max_age_serves_a_recent_cached_estimate_and_says_what_it_covers():
     assert q.replies[0][1]["estimate"]["samples"] == 80
     # an old cache is not: rebuilt
     sess = d.registry.get("plant/a/x")
-    tag, payload, built = sess.reply_cache
-    sess.reply_cache = (tag, payload, built - 120.0)
+    sess.reply_cache = sess.reply_cache._replace(built=sess.reply_cache.built - 120.0)
     q = _Query("frisch/plant/a/x/@estimate", "max_age=60")
     d.queries.on_estimate(q)
     assert q.replies[0][1]["estimate"]["samples"] == 100
