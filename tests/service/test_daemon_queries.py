@@ -157,6 +157,32 @@ def test_bundle_is_one_reply_with_the_same_bodies():
         assert q.replies == [] and [e["code"] for e in q.errors] == ["bad_parameter"], bad
 
 
+def test_bundle_follows_the_sessions_as_their_replies_do():
+    """A bundle's pairs are rebuilt with each session's cached reply: an exact bundle has
+    the new samples, a ``max_age`` one the reply that a per-session query got."""
+    d = _daemon()
+    for name in NAMES:
+        _feed(d, name, 40, 0)
+
+    def bundle(params: str = "") -> dict:
+        q = _Query("frisch/plant/**/@estimate", ";".join(p for p in ("bundle=", params) if p))
+        d.queries.on_estimate(q)
+        assert q.errors == [] and len(q.replies) == 1
+        return q.replies[0][1]["estimates"]
+
+    assert {n: e["estimate"]["samples"] for n, e in bundle().items()} == {
+        "plant/a/x": 40, "plant/a/y": 40, "plant/b/x": 40}
+    _feed(d, "plant/a/y", 25, 40)
+    young = bundle("max_age=60")                 # the cached replies are young enough
+    assert young["plant/a/y"]["estimate"]["samples"] == 40
+    exact = bundle()
+    assert exact["plant/a/y"]["estimate"]["samples"] == 65
+    assert exact["plant/a/x"] == young["plant/a/x"]          # unchanged: the same reply
+    one = _Query("frisch/plant/a/y/@estimate")
+    d.queries.on_estimate(one)
+    assert one.replies[0][1] == exact["plant/a/y"]
+
+
 def test_bundle_head_is_readable_without_the_bodies():
     """``count`` comes first, so a client reads it from the first bytes (a long daemon id
     comes after it)."""
