@@ -83,20 +83,14 @@ def estimate_payload(sess: Session, daemon_id: str, max_age: float = 0.0) -> zen
     """
     tag = sess.tag()                 # read before building: the cache is never staler
     cached = sess.reply_cache
-    if _fresh(cached, sess, max_age):
-        return cached.payload            # type: ignore[union-attr]
+    if cached is not None and (cached.tag == tag or _young(cached, max_age)):
+        return cached.payload
     return cache_reply(sess, tag, wire.encode(estimate_body(sess, daemon_id)))
 
 
-def _fresh(cached: CachedReply | None, sess: Session, max_age: float,
-           now: float | None = None) -> bool:
-    """Whether ``sess``'s cached reply serves a query: young enough for ``max_age`` (looked
-    at first: no tag needed), or built at the session's current tag."""
-    if cached is None:
-        return False
-    if max_age > 0.0 and (time.monotonic() if now is None else now) - cached.built <= max_age:
-        return True
-    return cached.tag == sess.tag()
+def _young(cached: CachedReply, max_age: float, now: float | None = None) -> bool:
+    """Whether ``cached`` was built at most ``max_age`` seconds ago (``max_age > 0``)."""
+    return max_age > 0.0 and (time.monotonic() if now is None else now) - cached.built <= max_age
 
 
 def cached_replies(sessions: Sequence[Session], daemon_id: str, max_age: float = 0.0
@@ -116,7 +110,8 @@ def cached_replies(sessions: Sequence[Session], daemon_id: str, max_age: float =
     stale: list[int] = []
     for i, sess in enumerate(sessions):
         cached = sess.reply_cache
-        if _fresh(cached, sess, max_age, now):
+        # the age first: a young reply needs no tag (max_age polls of many sessions)
+        if cached is not None and (_young(cached, max_age, now) or cached.tag == sess.tag()):
             out.append(cached)
         else:
             out.append(None)
