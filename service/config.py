@@ -154,6 +154,7 @@ class DaemonConfig:
     switch_interval: float = 0.0005  # seconds: CPython GIL switch interval (default 0.005)
     stacked_updates: int = 32       # sessions updated together (Estimator.update_many); 1: alone
     inline_queries: bool = True     # @estimate queries answered by the loops at their pauses
+    malloc_trim_interval: float = 10.0  # seconds between glibc malloc_trim(0) calls; 0: off
     limits: Limits = dataclasses.field(default_factory=Limits)
 
     def validate(self) -> None:
@@ -228,7 +229,8 @@ class DaemonConfig:
             _check_str(key, getattr(self, key))
         for key in ("listen", "connect", "owns"):
             setattr(self, key, _str_list(key, getattr(self, key)))
-        for key in ("publish_interval", "snapshot_interval", "switch_interval"):
+        for key in ("publish_interval", "snapshot_interval", "switch_interval",
+                    "malloc_trim_interval"):
             _check_number(key, getattr(self, key), integer=False)
         self.history = _integral(self.history)
         _check_number("history", self.history, integer=True)

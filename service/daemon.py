@@ -13,6 +13,7 @@ lock. The parts, each in its own module and each handed what it needs:
 ``queries``        the queryables (:mod:`.queries`)
 ``publisher``      estimate publications (:mod:`.publisher`)
 ``metrics``        rates and the Prometheus endpoint (:mod:`.metrics`)
+``memory``         freed heap pages handed back to the kernel (:mod:`.memory`)
 =================  =========================================================
 
 :meth:`Daemon.start` and :meth:`Daemon.stop` are the one place that decides
@@ -37,6 +38,7 @@ from . import logs
 from .config import DaemonConfig
 from .handoff import Handoff
 from .ingest import IngestWorker
+from .memory import Trimmer
 from .metrics import Metrics
 from .publisher import Publisher
 from .queries import Queries
@@ -81,6 +83,7 @@ class Daemon:
         self.queries = Queries(self.registry, config, status=self.status,
                                observe=self._observe_query, handoff=handoff)
         self.metrics = Metrics(self.registry, self.publisher, config, status=self.status)
+        self.memory = Trimmer(config.malloc_trim_interval)
         self.zsession: zenoh.Session | None = None
         self.zenoh_id: str | None = None
         self._token: Any = None
@@ -137,8 +140,9 @@ class Daemon:
             # 6. liveliness: announced once everything above answers
             self._token = z.liveliness().declare_token(wire.daemon_key(cfg.prefix, cfg.id,
                                                                        "alive"))
-            # 7. metrics: the rate sampler and the optional HTTP endpoint
+            # 7. metrics: the rate sampler and the optional HTTP endpoint; the heap trims
             self.metrics.start()
+            self.memory.start()
             # 8. snapshots: the snapshot queryable and the periodic timer
             if self.snapshots is not None:
                 self.snapshots.start(z)
@@ -180,6 +184,7 @@ class Daemon:
         """Steps 8 to 2 of :meth:`start`, undone; each one is a no-op if never started."""
         steps = [
             ("snapshot", self.snapshots.stop if self.snapshots is not None else None),
+            ("memory", self.memory.stop),
             ("metrics", self.metrics.stop),
             ("liveliness", self._undeclare_token),
             ("publisher", self.publisher.stop),
@@ -226,7 +231,8 @@ class Daemon:
             "counters": dict(reg.counters), "error_codes": dict(reg.error_codes),
             "limits": cfg.to_dict()["limits"], "time": now,
         }
-        parts = [self.ingest.status, self.queries.status, self.metrics.status]
+        parts = [self.ingest.status, self.queries.status, self.metrics.status,
+                 self.memory.status]
         if self.snapshots is not None:
             parts.append(self.snapshots.status)
         for part in parts:

@@ -253,6 +253,13 @@ class DaemonCollector(Collector):
         for key, text in QUERY_COUNTERS.items():
             if key in answered:
                 yield CounterMetricFamily(f"frisch_queries_{key}", text, value=answered[key])
+        memory = st.get("memory") or {}
+        if memory.get("available"):
+            yield CounterMetricFamily("frisch_memory_trims", "malloc_trim(0) calls (glibc).",
+                                      value=memory["trims"])
+            yield CounterMetricFamily("frisch_memory_trim_seconds",
+                                      "Seconds spent in malloc_trim(0).",
+                                      value=memory["trim_seconds"])
         snap = st.get("snapshot")
         if snap is not None:
             yield _gauge("frisch_snapshot_age_seconds",

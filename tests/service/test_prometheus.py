@@ -94,6 +94,9 @@ def test_metrics_on_ipv4_with_process_histograms_ingest_and_build_info() -> None
     assert "frisch_ingest_backpressure_waits_total" in val
     assert val["frisch_ingest_busy_seconds_total"] > 0
     assert fam["frisch_ingest_run_messages"].type == "counter"      # monotonic, not a gauge
+    # the heap trims (glibc): counted, a counter
+    assert fam["frisch_memory_trims"].type == "counter"
+    assert val["frisch_memory_trims_total"] >= st["memory"]["trims"] >= 0   # read later
     # who answered the @estimate queries (the inbox): every one counted once
     assert st["queries"]["inline_queries"] is True
     answered = val["frisch_queries_inline_total"] + val["frisch_queries_threaded_total"]
