@@ -11,7 +11,8 @@ minutes, RSS every 10 s): one run went 83.7 MB at 60 s to 106.2 MB at 600 s
 was all the main heap (13.0 → 20.6 MB, read from ``/proc/<pid>/smaps``). A
 fixed mmap threshold (``MALLOC_MMAP_THRESHOLD_=131072``) still stepped, by
 18 % at 420-460 s. With ``malloc_trim(0)`` every 10 s the same load stayed
-between 95 and 111 MB with no trend (+1 % from 60 to 600 s).
+between 97 and 112 MB with no trend: a median of 106.0 MB over 60-600 s
+against 106.1 MB at 60 s (``docs/figures.md``, 2026-12-18 01:26).
 
 ``malloc_trim`` walks every arena and ``madvise``\\ s its free pages away; it
 took up to 8.5 ms a call under that load. It runs on a thread of its own and
