@@ -66,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="passthrough zenoh config key, VALUE in JSON5, repeatable, e.g. "
                         "--zenoh transport/link/tx/lease=5000 --zenoh "
                         "'scouting/gossip={enabled: false}'")
+    p.add_argument("--malloc-trim-interval", type=float, metavar="SECONDS",
+                   help="seconds between glibc malloc_trim(0) calls, which hand freed heap "
+                        "pages back to the kernel; 0 disables (10)")
     p.add_argument("--log-level", choices=("debug", "info", "warn", "error"))
     p.add_argument("--demo", action="store_true",
                    help="also create demo sessions, feed them and print live estimates")
@@ -96,6 +99,8 @@ def config_from_args(args: argparse.Namespace) -> DaemonConfig:
         cfg.snapshot = args.snapshot
     if args.snapshot_interval is not None:
         cfg.snapshot_interval = args.snapshot_interval
+    if args.malloc_trim_interval is not None:
+        cfg.malloc_trim_interval = args.malloc_trim_interval
     if args.metrics is not None:
         cfg.metrics = args.metrics
     if args.metrics_estimates is not None:

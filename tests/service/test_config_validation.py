@@ -84,6 +84,8 @@ BAD_FLAGS = [
     ("publish-interval-negative", ["--publish-interval", "-0.5"], "publish_interval"),
     ("snapshot-interval-nan", ["--snapshot-interval", "nan"], "snapshot_interval"),
     ("history-negative", ["--history", "-3"], "history"),
+    ("malloc-trim-interval-negative", ["--malloc-trim-interval", "-1"], "malloc_trim_interval"),
+    ("malloc-trim-interval-nan", ["--malloc-trim-interval", "nan"], "malloc_trim_interval"),
     ("snapshot-missing-dir", ["--snapshot", "/nonexistent-frisch-dir/s.snapshot"], "snapshot"),
     ("zenoh-no-equals", ["--zenoh", "mode"], "--zenoh"),
     ("owns-absolute", ["--owns", "/abs/**"], "owns"),

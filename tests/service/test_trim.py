@@ -11,6 +11,7 @@ import pytest
 
 from frisch.service import Daemon, DaemonConfig
 from frisch.service.config import ConfigError
+from frisch.service.main import build_parser, config_from_args
 from frisch.service.memory import Trimmer, glibc_trim
 from tests.e2e_support import connect_client, endpoint, free_port
 
@@ -80,10 +81,13 @@ def test_interval_zero_starts_no_thread_and_a_raising_trim_ends_it():
     t.stop()
 
 
-def test_the_interval_is_validated():
+def test_the_interval_is_validated_and_has_a_flag():
     for bad in (-1.0, float("nan"), "10"):
         with pytest.raises(ConfigError, match="malloc_trim_interval"):
             DaemonConfig(listen=[], malloc_trim_interval=bad).validate()   # type: ignore[arg-type]
+    assert DaemonConfig().malloc_trim_interval == 10.0
+    args = build_parser().parse_args(["--malloc-trim-interval", "0"])
+    assert config_from_args(args).malloc_trim_interval == 0.0
 
 
 @pytest.mark.skipif(glibc_trim() is None, reason="the C library has no malloc_trim (not glibc)")

@@ -22,8 +22,13 @@ from tests.e2e.hostile.harness import (
 @pytest.fixture(scope="module")
 def hostile(tmp_path_factory) -> Iterator[Hostile]:
     tmp = tmp_path_factory.mktemp("hostile")
+    # no periodic heap trims: the cases bound RSS growth against what the allocator
+    # kept from the cases before, and a trim between two cases would move that baseline
+    # (test_memory_publisher_ids_of_1MiB's second round grew 74 MiB after one).
+    # tests/service/test_trim.py checks the trims themselves.
     d = Frischd(tmp, "--publish-interval", "0.05", "--history", "100",
-                "--limit", f"max_state_bytes={STATE_LIMIT}").connect()
+                "--limit", f"max_state_bytes={STATE_LIMIT}",
+                "--malloc-trim-interval", "0").connect()
     try:
         d.create(CONTROL, CONTROL_KIND, CONTROL_CFG)
         d.feed(CONTROL, simulate(CONTROL_KIND, CONTROL_CFG, 300, 1), pub="ctl")
