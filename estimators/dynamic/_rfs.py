@@ -80,7 +80,7 @@ from ._blocks import Blocks
 from ._frisch import FrischProblem
 from ._linalg import Singular
 from ._rfs_scalars import _CPOS, _GIDX, TINY, _cg_scalars
-from ._rls import WINDUP
+from ._rls import PSD_EVERY, WINDUP, psd_repaired
 
 MARGIN = 1e-6          # sigma_u is kept below (1 - MARGIN) * sigma_u_max
 
@@ -273,6 +273,8 @@ class RFSCore:
                 np.multiply(P, W / lw, out=P)
             V = lam * V + e * e * lw / den
             self.count += 1
+            if self.count % PSD_EVERY == 0 and (fixed := psd_repaired(P)) is not None:
+                P[...] = fixed                         # _rls.psd_repaired: (36c) stays PSD
             if not self.ready:
                 if self.count >= self.n_init:
                     self.wc, self.W, self.Wd, self.V = wc, W, Wd, V

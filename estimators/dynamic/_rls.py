@@ -25,16 +25,44 @@ skipped while ``trace P`` exceeds ``WINDUP`` times its prior value.
 The LS loss ``V_k = sum_i beta_i^k (y_i - phi_i^T theta_k)^2`` (plus the prior
 term) follows the classical identity ``V_k = lambda V_{k-1} + e_k^2 lambda W_{k-1}
 / (phi^T P phi + lambda W_{k-1})`` with the a-priori error ``e_k``.
+
+The covariance form of (36c) is not positive semi-definite by construction: a
+row far larger than the rest (1e10 against rows of order 1) leaves eigenvalues
+of ``P`` at the rounding level of its largest, and rounding can make one of them
+negative. Forgetting then scales it up like ``lambda^-k``, and the subtraction
+in (36c) drives a negative direction further from zero, so ``theta`` diverges
+to overflow. Which BLAS kernel rounds decides whether that happens (OpenBLAS's
+AVX-512 kernels did, its Haswell kernels did not, on the same rows). Every
+``PSD_EVERY`` rows of the stream (counted from its first row, so that the result
+does not depend on how the rows are batched), :func:`psd_repaired` looks at the
+spectrum and, only where an eigenvalue is negative, lifts the eigenvalues below
+rounding level to ``p * eps * max |lambda|``. On a stream whose ``P`` stays
+semi-definite nothing changes, to the bit.
 """
 
 from __future__ import annotations
 
-from math import sqrt
+from math import isfinite, sqrt
 from typing import Any
 
 import numpy as np
 
 WINDUP = 1e10   # forgetting stops scaling P up beyond WINDUP x its prior (no excitation)
+PSD_EVERY = 32  # rows between the checks that P is still positive semi-definite
+
+
+def psd_repaired(P: np.ndarray) -> np.ndarray | None:
+    """``P`` with its eigenvalues lifted to ``p * eps * max |lambda|``, or None if PSD.
+
+    ``None`` also where ``P`` is not finite (the kind's flags report that). The
+    repaired matrix is exactly symmetric.
+    """
+    if not isfinite(float(P.sum())) or np.linalg.eigvalsh(P)[0] >= 0.0:
+        return None
+    ev, vec = np.linalg.eigh(P)
+    floor = P.shape[0] * np.finfo(np.float64).eps * float(np.abs(ev).max())
+    fixed = (vec * np.maximum(ev, floor)) @ vec.T
+    return 0.5 * (fixed + fixed.T)
 
 
 class RLSCore:
@@ -63,6 +91,7 @@ class RLSCore:
         W, Wd, V = self.W, self.Wd, self.V
         outer = np.outer
         cap = WINDUP * self.p * self.p0 / scale
+        count = self.count
         for phi, y in zip(phis, ys, strict=True):
             lw = lam * W                    # (1 - gamma_k) / gamma_k
             W = lw + 1.0
@@ -76,8 +105,11 @@ class RLSCore:
             if lam == 1.0 or P.trace() < cap:     # no windup without excitation
                 P *= W / lw                                     # eq. 36c
             V = lam * V + e * e * lw / den
+            count += 1
+            if count % PSD_EVERY == 0 and (fixed := psd_repaired(P)) is not None:
+                P = fixed
         self.theta, self.P, self.W, self.Wd, self.V, self.scale = theta, P, W, Wd, V, scale
-        self.count += len(ys)
+        self.count = count
 
     def ridge(self) -> float:
         """The prior's share of ``R_k`` (``lambda^k / (p0 W_k)``)."""

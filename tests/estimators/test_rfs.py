@@ -10,6 +10,7 @@ import scipy.linalg
 
 from frisch import estimators
 from frisch.estimators.dynamic import Blocks, FrischProblem, arx_rows, yw_gradient, yw_path
+from frisch.estimators.dynamic._rls import PSD_EVERY
 
 
 @pytest.fixture(scope="module")
@@ -92,20 +93,37 @@ def test_rfs_converges_to_the_rafs_neighbourhood():
 
 
 def test_no_decomposition_or_inverse_per_sample(monkeypatch):
-    """P1: after the initialisation, no eigen-decomposition, inverse or solve is called."""
+    """P1: after the initialisation, no eigen-decomposition, inverse or solve per sample.
+
+    The one exception is the safeguard of eq. 36c (``_rls.psd_repaired``): one
+    ``eigvalsh`` of ``P`` every ``PSD_EVERY`` samples of the stream, O(p^3 /
+    PSD_EVERY) a sample, and nothing more while ``P`` stays semi-definite.
+    """
     rows = arx_rows(600, np.random.default_rng(3))
     est = estimators.create("rfs", na=2, nb=2)
     est.update(rows[:100])
     assert est.estimate()["ready"]
+    checks = []
 
     def forbidden(*args, **kwargs):
         raise AssertionError("decomposition called inside the recursion")
 
+    def counted(a, *args, **kwargs):
+        checks.append(a.shape)
+        return real_eigvalsh(a, *args, **kwargs)
+
+    real_eigvalsh = np.linalg.eigvalsh
     for mod in (np.linalg, scipy.linalg):
         for name in ("eigh", "eigvalsh", "eig", "inv", "solve", "svd", "cholesky", "lstsq"):
             if hasattr(mod, name):
                 monkeypatch.setattr(mod, name, forbidden)
+    monkeypatch.setattr(np.linalg, "eigvalsh", counted)
+    first = est.core.count
     est.update(rows[100:])
+    last = est.core.count                    # regressor rows: one per sample after the lags
+    assert len(checks) == last // PSD_EVERY - first // PSD_EVERY > 0
+    assert set(checks) == {(4, 4)}
+    monkeypatch.setattr(np.linalg, "eigvalsh", forbidden)
     assert est.estimate()["samples"] == 600
 
 
