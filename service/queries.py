@@ -37,11 +37,11 @@ from .replies import (
     JSON,
     MSGPACK,
     as_json,
+    cached_replies,
     describe,
     encode_body,
     estimate_body,
     estimate_bundle,
-    estimate_payloads,
     session_config,
 )
 from .session import SLOW_ESTIMATE, Session
@@ -146,17 +146,20 @@ class Queries:
                                                            fmt)
                             query.reply(query.key_expr, payload, encoding=enc)
                     return
-                matched = reg.matching(key, "estimate")
+                matched, keys = reg.matching_keys(key, "estimate")
                 with self._stretch(matched):
-                    # every reply is built before the first is sent (estimate_payloads)
-                    keys = reg.keyexprs(matched, "estimate")
+                    # every reply is built before the first is sent (cached_replies)
                     if history:
                         replies = [encode_body(estimate_body(s, self.daemon_id, history), fmt)
                                    for s in matched]
-                    else:
-                        payloads = estimate_payloads(matched, self.daemon_id, max_age)
-                        replies = ([(as_json(p), JSON) for p in payloads] if fmt == "json"
-                                   else [(p, MSGPACK) for p in payloads])
+                    elif fmt == "json":
+                        replies = [(as_json(c.payload), JSON)
+                                   for c in cached_replies(matched, self.daemon_id, max_age)]
+                    else:             # the cached payloads as they are: no list of pairs
+                        for keyexpr, c in zip(keys, cached_replies(matched, self.daemon_id,
+                                                                   max_age), strict=True):
+                            query.reply(keyexpr, c.payload, encoding=MSGPACK)
+                        return
                     for keyexpr, (payload, enc) in zip(keys, replies, strict=True):
                         query.reply(keyexpr, payload, encoding=enc)
             except (DaemonError, wire.WireError) as exc:

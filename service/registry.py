@@ -69,7 +69,8 @@ class Registry:
         self._lock = threading.RLock()
         self._state_bytes = 0      # estimator state of all sessions, at creation
         self._generation = 0       # bumps on every add/remove: invalidates _match_cache
-        self._match_cache: dict[tuple[str, str], tuple[int, list[Session]]] = {}
+        self._match_cache: dict[tuple[str, str],
+                                tuple[int, list[Session], list[zenoh.KeyExpr]]] = {}
         self._match_cache_size = match_cache_size
         # history rings of all sessions, counted with the state against max_total_state_bytes
         self.history_pool = BytePool(limits.max_total_state_bytes, lambda: self._state_bytes)
@@ -239,27 +240,40 @@ class Registry:
         monitors repeat the same subtree query, and 1000 ``intersects`` calls
         cost about 0.4 ms. The returned list is shared: do not modify it.
         """
+        return self.matching_keys(key_expr, channel)[0]
+
+    def matching_keys(self, key_expr: str, channel: str
+                      ) -> tuple[list[Session], list[zenoh.KeyExpr]]:
+        """:meth:`matching`, and the :meth:`keyexpr` of each session (the replies' keys).
+
+        Both lists are cached together, so a repeated wildcard ``@estimate``
+        query finds its 1 000 reply keys in one lookup (building them took
+        ~0.1 ms a query). Shared lists: do not modify them.
+        """
         found = wire.split_channel_key(self.prefix, key_expr)
         if found is not None and found[1] == channel and not any(c in found[0] for c in "*$"):
             s = self._sessions.get(found[0])
-            return [s] if s is not None else []
+            return ([s], [self.keyexpr(s, channel)]) if s is not None else ([], [])
         with self._lock:
             generation = self._generation
             cached = self._match_cache.get((key_expr, channel))
             if cached is not None and cached[0] == generation:
-                return cached[1]
+                return cached[1], cached[2]
             candidates = list(self._sessions.values())
         if key_expr == wire.channel_key(self.prefix, "**", channel):
             out = candidates                            # every session: no matching needed
+            keys = self.keyexprs(out, channel)
         else:
             qke = zenoh.KeyExpr(key_expr)
-            out = [s for s in candidates if qke.intersects(self.keyexpr(s, channel))]
+            pairs = [(s, k) for s in candidates
+                     if qke.intersects(k := self.keyexpr(s, channel))]
+            out, keys = [s for s, _ in pairs], [k for _, k in pairs]
         with self._lock:
             if generation == self._generation:
                 if len(self._match_cache) >= self._match_cache_size:
                     self._match_cache.clear()
-                self._match_cache[(key_expr, channel)] = (generation, out)
-        return out
+                self._match_cache[(key_expr, channel)] = (generation, out, keys)
+        return out, keys
 
     def keyexprs(self, sessions: Sequence[Session], channel: str) -> list[zenoh.KeyExpr]:
         """:meth:`keyexpr` of each of ``sessions`` (a wildcard's reply keys)."""

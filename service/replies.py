@@ -105,17 +105,19 @@ def cached_replies(sessions: Sequence[Session], daemon_id: str, max_age: float =
     back, and samples applied meanwhile would make the next sessions stale
     again.
     """
-    now = time.monotonic()
-    out: list[CachedReply | None] = []
-    stale: list[int] = []
-    for i, sess in enumerate(sessions):
-        cached = sess.reply_cache
+    out: list[CachedReply | None] = [s.reply_cache for s in sessions]
+    # one comprehension per case and no call per session (Session.tag inlined): 1 000
+    # sessions are checked in ~0.25 ms, against ~0.45 ms for a loop calling _young and
+    # tag; in a busy daemon, every stretch of the GIL held past its 0.5 ms switch
+    # interval also lets a loop in before the replies go
+    if max_age > 0.0:
         # the age first: a young reply needs no tag (max_age polls of many sessions)
-        if cached is not None and (_young(cached, max_age, now) or cached.tag == sess.tag()):
-            out.append(cached)
-        else:
-            out.append(None)
-            stale.append(i)
+        oldest = time.monotonic() - max_age
+        stale = [i for i, (s, c) in enumerate(zip(sessions, out, strict=True))
+                 if c is None or (c.built < oldest and c.tag != s.tag())]
+    else:
+        stale = [i for i, (s, c) in enumerate(zip(sessions, out, strict=True))
+                 if c is None or c.tag != (s.version, s.stream["messages"], s.stream["errors"])]
     if stale:
         for chunk in pass_chunks([sessions[i] for i in stale]):
             if len(chunk) > 1:
@@ -125,12 +127,6 @@ def cached_replies(sessions: Sequence[Session], daemon_id: str, max_age: float =
             estimate_payload(sess, daemon_id, max_age)
             out[i] = sess.reply_cache
     return out                               # type: ignore[return-value]
-
-
-def estimate_payloads(sessions: Sequence[Session], daemon_id: str, max_age: float = 0.0
-                      ) -> list[zenoh.ZBytes]:
-    """The reply payloads of :func:`cached_replies` (a wildcard's replies, one a session)."""
-    return [c.payload for c in cached_replies(sessions, daemon_id, max_age)]
 
 
 def estimate_bundle(sessions: Sequence[Session], daemon_id: str, max_age: float = 0.0,

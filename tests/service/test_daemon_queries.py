@@ -6,7 +6,7 @@ import numpy as np
 
 from frisch import estimators, wire
 from frisch.service import Daemon, DaemonConfig, Limits, Registry
-from frisch.service.replies import estimate_payload
+from frisch.service.replies import cached_replies, estimate_payload
 
 NAMES = ("plant/a/x", "plant/a/y", "plant/b/x", "other/z")
 
@@ -38,6 +38,52 @@ def test_wildcard_matches_follow_creates_and_deletes():
     assert _names(d.matching("frisch/*/a/*/@estimate", "estimate")) == ["plant/a/y"]
     # another channel on the same key expression is its own entry
     assert d.matching(key, "stats") is not d.matching(key, "estimate")
+
+
+def test_matching_keys_are_the_sessions_keyexprs_cached_with_them():
+    d = _daemon().registry
+    key = "frisch/plant/**/@estimate"
+    sessions, keys = d.matching_keys(key, "estimate")
+    assert [str(k) for k in keys] == [f"frisch/{s.name}/@estimate" for s in sessions]
+    assert keys == [d.keyexpr(s, "estimate") for s in sessions]
+    again = d.matching_keys(key, "estimate")
+    assert again[0] is sessions and again[1] is keys            # one lookup, no rebuild
+    every, every_keys = d.matching_keys("frisch/**/@stats", "stats")
+    assert [str(k) for k in every_keys] == [f"frisch/{s.name}/@stats" for s in every]
+    one = d.matching_keys("frisch/plant/b/x/@estimate", "estimate")
+    assert _names(one[0]) == ["plant/b/x"] and [str(k) for k in one[1]] == [
+        "frisch/plant/b/x/@estimate"]
+    assert d.matching_keys("frisch/plant/none/@estimate", "estimate") == ([], [])
+    d.remove("plant/a/x")                 # the cache follows the registry, keys with it
+    sessions, keys = d.matching_keys(key, "estimate")
+    assert [str(k) for k in keys] == [f"frisch/{s.name}/@estimate" for s in sessions]
+    assert "plant/a/x" not in _names(sessions)
+
+
+def test_cached_replies_rebuild_exactly_the_changed_sessions():
+    d = _daemon().registry
+    sessions = d.matching("frisch/**/@estimate", "estimate")
+    first = cached_replies(sessions, "query-test")
+    assert [c is s.reply_cache for c, s in zip(first, sessions, strict=True)] == [True] * 4
+    assert [a is b for a, b in zip(cached_replies(sessions, "query-test"), first,
+                                   strict=True)] == [True] * 4             # all quiet
+    rows = estimators.get("bbrf").simulate({"n": 3, "m": 20}, 40, np.random.default_rng(3))
+    sessions[0].ingest(rows, "p", 0)                    # version and messages
+    sessions[1].count_error("bad_width")                # messages and errors
+    sessions[2].stream["errors"] += 1                   # errors alone
+    second = cached_replies(sessions, "query-test")
+    assert [a is b for a, b in zip(second, first, strict=True)] == [False, False, False, True]
+    assert [c.tag for c in second] == [s.tag() for s in sessions]
+    assert wire.decode(second[0].payload.to_bytes())["estimate"]["samples"] == 40
+    # with max_age, a young reply is served although its session changed ...
+    sessions[3].ingest(rows, "p", 0)
+    young = cached_replies(sessions, "query-test", max_age=60.0)
+    assert young[3] is second[3]
+    # ... and an old one is not
+    sessions[3].reply_cache = second[3]._replace(built=second[3].built - 120.0)
+    old = cached_replies(sessions, "query-test", max_age=60.0)
+    assert old[3] is not second[3] and old[3].tag == sessions[3].tag()
+    assert [a is b for a, b in zip(old[:3], second[:3], strict=True)] == [True] * 3
 
 
 def test_match_cache_is_bounded():
