@@ -323,7 +323,8 @@ class IngestWorker:
         for start in range(0, len(items), PUBLISH_EVERY):
             updated: list[Session] = []
             part = dict(items[start:start + PUBLISH_EVERY])
-            for sess, accepted, failures in apply_groups(part, self._yield, self.stack):
+            for sess, accepted, failures in apply_groups(part, self._yield, self.stack,
+                                                         reg.journal.note):
                 counters["samples"] += accepted
                 if accepted:
                     updated.append(sess)

@@ -46,6 +46,7 @@ from .replies import (
 )
 from .session import SLOW_ESTIMATE, Session
 from .sources import split_source
+from .wildcards import WildcardReplies
 
 MAX_AGE_LIMIT = 3600.0     # seconds: the largest ?max_age= an estimate query may ask for
 
@@ -76,6 +77,8 @@ class Queries:
         self._entities: list[Any] = []
         self.inbox: QueryInbox | None = None   # inline_queries: @estimate through a channel
         self._inline = config.inline_queries
+        #: the exact replies of repeated wildcards, refreshed from the change journal
+        self.wildcards = WildcardReplies(registry.journal, config.id)
 
     # -------------------------------------------------------------- lifecycle
     def declare(self, z: zenoh.Session) -> None:
@@ -143,7 +146,8 @@ class Queries:
                     if matched:        # one reply for all, on the query's own key expression
                         with self._stretch(matched):
                             payload, enc = estimate_bundle(matched, self.daemon_id, max_age,
-                                                           fmt)
+                                                           fmt, self.wildcards.exact(
+                                                               key, matched, max_age))
                             query.reply(query.key_expr, payload, encoding=enc)
                     return
                 matched, keys = reg.matching_keys(key, "estimate")
@@ -152,14 +156,14 @@ class Queries:
                     if history:
                         replies = [encode_body(estimate_body(s, self.daemon_id, history), fmt)
                                    for s in matched]
-                    elif fmt == "json":
-                        replies = [(as_json(c.payload), JSON)
-                                   for c in cached_replies(matched, self.daemon_id, max_age)]
-                    else:             # the cached payloads as they are: no list of pairs
-                        for keyexpr, c in zip(keys, cached_replies(matched, self.daemon_id,
-                                                                   max_age), strict=True):
-                            query.reply(keyexpr, c.payload, encoding=MSGPACK)
-                        return
+                    else:
+                        cached = (self.wildcards.exact(key, matched, max_age)
+                                  or cached_replies(matched, self.daemon_id, max_age))
+                        if fmt != "json":     # the cached payloads as they are
+                            for keyexpr, c in zip(keys, cached, strict=True):
+                                query.reply(keyexpr, c.payload, encoding=MSGPACK)
+                            return
+                        replies = [(as_json(c.payload), JSON) for c in cached]
                     for keyexpr, (payload, enc) in zip(keys, replies, strict=True):
                         query.reply(keyexpr, payload, encoding=enc)
             except (DaemonError, wire.WireError) as exc:
@@ -173,9 +177,10 @@ class Queries:
     def status(self) -> dict[str, Any]:
         """The ``queries`` part of the daemon's status: who answered ``@estimate`` queries."""
         inbox = self.inbox
+        wildcards = {"wildcards": self.wildcards.status()}
         if inbox is None:
-            return {"queries": {"inline_queries": self._inline}}
-        return {"queries": {"inline_queries": True, **inbox.status()}}
+            return {"queries": {"inline_queries": self._inline, **wildcards}}
+        return {"queries": {"inline_queries": True, **inbox.status(), **wildcards}}
 
     def cheap_estimate(self, query: zenoh.Query) -> bool:
         """Whether a loop may answer ``query`` at its pause (:mod:`.inbox`): it matches one

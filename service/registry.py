@@ -37,6 +37,7 @@ from frisch import estimators, wire
 
 from .config import Limits
 from .errors import DaemonError
+from .journal import ChangeJournal
 from .limits import check_config
 from .session import BytePool, Session
 from .sources import Sources, check_source, split_source
@@ -72,6 +73,8 @@ class Registry:
         self._match_cache: dict[tuple[str, str],
                                 tuple[int, list[Session], list[zenoh.KeyExpr]]] = {}
         self._match_cache_size = match_cache_size
+        #: every change to a session's estimate reply, in order (:mod:`.journal`)
+        self.journal = ChangeJournal()
         # history rings of all sessions, counted with the state against max_total_state_bytes
         self.history_pool = BytePool(limits.max_total_state_bytes, lambda: self._state_bytes)
         # subscribers of the sessions fed from existing keys (``source``): service/sources.py
@@ -198,6 +201,7 @@ class Registry:
             sess.state_bytes = size
             sess.history.bound(lim.max_state_bytes - size, self.history_pool)
             sess.source = source or None
+            sess.on_change = self.journal.note
             self._state_bytes += size
             self._sessions[name] = sess
             self._generation += 1

@@ -130,7 +130,8 @@ def cached_replies(sessions: Sequence[Session], daemon_id: str, max_age: float =
 
 
 def estimate_bundle(sessions: Sequence[Session], daemon_id: str, max_age: float = 0.0,
-                    fmt: str = "msgpack") -> tuple[bytes, zenoh.Encoding]:
+                    fmt: str = "msgpack", replies: Sequence[CachedReply] | None = None
+                    ) -> tuple[bytes, zenoh.Encoding]:
     """One reply carrying the estimate replies of ``sessions`` (``?bundle``).
 
     ``{count, v, daemon, estimates: {name: <the session's @estimate reply body>}}``
@@ -141,7 +142,8 @@ def estimate_bundle(sessions: Sequence[Session], daemon_id: str, max_age: float 
     costs one join and one ``reply`` instead of 1 000 replies (each of which gives
     the GIL back and waits to take it again while ingest runs).
     """
-    replies = cached_replies(sessions, daemon_id, max_age)
+    if replies is None:             # else the caller's: fresh for max_age (.wildcards)
+        replies = cached_replies(sessions, daemon_id, max_age)
     if fmt == "json":
         return wire.encode_json({
             "count": len(sessions), "v": wire.VERSION, "daemon": daemon_id,

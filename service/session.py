@@ -10,7 +10,7 @@ import collections
 import contextlib
 import threading
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -153,7 +153,7 @@ class Session:
         "name", "kind", "estimator", "lock", "created", "version", "published_version",
         "last_publish", "_cache", "_cache_version", "history", "stream", "publishers",
         "errors", "last_update", "max_publishers", "state_bytes", "estimate_cost",
-        "keyexprs", "reply_cache", "solve_after", "source",
+        "keyexprs", "reply_cache", "solve_after", "source", "on_change",
     )
 
     def __init__(self, name: str, estimator: estimators.Estimator, *, history: int = 100,
@@ -187,6 +187,9 @@ class Session:
         self.reply_cache: CachedReply | None = None  # the last reply built (replies.py)
         self.state_bytes = 0           # estimator state size at creation (limits)
         self.source: dict[str, str] | None = None  # {source, source_format}: service/sources.py
+        #: told ``(self,)`` after each change to what the estimate reply says (the
+        #: registry's change journal, :mod:`.journal`); the ingest pass tells it itself
+        self.on_change: Callable[[Sequence[Session]], None] | None = None
 
     # ------------------------------------------------------------------ ingest
     def position(self, pub: str | None, seq: int | None, n: int) -> int | None:
@@ -240,21 +243,24 @@ class Session:
         """
         n = rows.shape[0]
         with self.lock:
-            self.stream["messages"] += 1
-            skip = self.position(pub, seq, n)
-            if skip is None:
-                return 0, None
-            rows = rows[skip:]
             try:
-                self.estimator.update(rows)
-            except estimators.EstimatorError as exc:
-                self.stream["rejected"] += rows.shape[0]
-                self.record_error(exc.code)
-                return 0, exc.code
-            self.stream["samples"] += rows.shape[0]
-            self.version += 1
-            self.last_update = time.time()
-            return rows.shape[0], None
+                self.stream["messages"] += 1
+                skip = self.position(pub, seq, n)
+                if skip is None:
+                    return 0, None
+                rows = rows[skip:]
+                try:
+                    self.estimator.update(rows)
+                except estimators.EstimatorError as exc:
+                    self.stream["rejected"] += rows.shape[0]
+                    self.record_error(exc.code)
+                    return 0, exc.code
+                self.stream["samples"] += rows.shape[0]
+                self.version += 1
+                self.last_update = time.time()
+                return rows.shape[0], None
+            finally:
+                self.changed()
 
     def tag(self) -> tuple[int, int, int]:
         """Changes whenever anything in an estimate reply would (batches, messages, errors)."""
@@ -270,6 +276,13 @@ class Session:
         with self.lock:
             self.stream["messages"] += 1
             self.record_error(code)
+            self.changed()
+
+    def changed(self) -> None:
+        """Tell :attr:`on_change` that the estimate reply changed (after the change)."""
+        note = self.on_change
+        if note is not None:
+            note((self,))
 
     # ------------------------------------------------------------------- reads
     def stream_info(self) -> dict[str, Any]:
@@ -365,3 +378,4 @@ class Session:
             self.version += 1
             self.history.clear()
             self.solve_after = 0.0
+            self.changed()

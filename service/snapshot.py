@@ -137,6 +137,7 @@ def apply_record(sess: Session, rec: dict[str, Any]) -> None:
         sess.published_version = -1          # publish the restored estimate once
         sess.created = float(rec.get("created", sess.created))
         sess.last_update = float(rec.get("last_update", 0.0))
+        sess.changed()
 
 
 def _valid_name(name: str) -> bool:
