@@ -122,7 +122,7 @@ def apply_group(sess: Session, msgs: list[wire.Samples]) -> tuple[int, list[tupl
 
 
 def apply_groups(groups: dict[Session, list[wire.Samples]], between: Callable[[], None],
-                 stack: int = STACK, changed: Callable[[Sequence[Session]], None] | None = None
+                 stack: int = STACK, changed: Callable[[Sequence[str]], None] | None = None
                  ) -> list[tuple[Session, int, list[tuple[str, int, int]]]]:
     """Every session's messages, as :func:`apply_group` would, fewer numpy calls.
 
@@ -135,34 +135,35 @@ def apply_groups(groups: dict[Session, list[wire.Samples]], between: Callable[[]
     to its messages one by one, as in :func:`apply_group`. ``between`` runs
     between two units of work (the worker's yield to queries). -> one
     ``(session, accepted rows, failures)`` per session. ``changed`` is told the
-    sessions of each unit once it is done, before the next ``between`` (the
-    registry's change journal, :mod:`.journal`).
+    names of each unit's sessions once it is done, before the next ``between``
+    (the registry's change journal, :mod:`.journal`).
     """
     out: list[tuple[Session, int, list[tuple[str, int, int]]]] = []
     pending: dict[type, list[tuple[Session, list[wire.Samples]]]] = {}
-    def done(sessions: Sequence[Session]) -> None:
+
+    def done(names: Sequence[str]) -> None:
         if changed is not None:
-            changed(sessions)
+            changed(names)
 
     for sess, msgs in groups.items():
         cls = type(sess.estimator)
         if stack <= 1 or not stacked(cls):
             between()
             out.append((sess, *apply_group(sess, msgs)))
-            done((sess,))
+            done((sess.name,))
             continue
         run = pending.setdefault(cls, [])
         run.append((sess, msgs))
         if len(run) >= stack:
             between()
             out.extend(_apply_stacked(run))
-            done([s for s, _ in run])
+            done([s.name for s, _ in run])
             run.clear()
     for run in pending.values():
         if run:
             between()
             out.extend(_apply_stacked(run))
-            done([s for s, _ in run])
+            done([s.name for s, _ in run])
     return out
 
 

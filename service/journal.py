@@ -1,4 +1,4 @@
-"""Which sessions changed, in order: the registry's change journal.
+"""Which sessions changed, in order: the registry's change journal (their names).
 
 Monitors ask the same wildcard ``@estimate`` query again and again (a subtree,
 every few hundred ms). To answer one exactly, the daemon used to look at every
@@ -13,7 +13,8 @@ pass after each unit of work (:func:`.batches.apply_groups`, before it next
 pauses for queries) and by the session's own methods otherwise
 (:meth:`.Session.changed`). A reader keeps the :attr:`ChangeJournal.cursor`
 it read before it last looked at its sessions, and :meth:`ChangeJournal.since`
-gives the sessions noted after it (:mod:`.wildcards`). A change is noted after
+gives the names noted after it (:mod:`.wildcards`). Names, not the sessions:
+the journal must not keep a deleted session alive. A change is noted after
 it is made, so a reader that gets a session from the journal sees the change;
 a reader that looks while a change is made but not yet noted answers with the
 state before it, and gets the session at its next look.
@@ -36,17 +37,16 @@ import collections
 import itertools
 import threading
 from collections.abc import Sequence
-from typing import Any
 
 JOURNAL_SIZE = 1 << 16   # changes kept; a reader further behind looks at all its sessions
 
 
 class ChangeJournal:
-    """A bounded, ordered record of the sessions whose estimate replies changed."""
+    """A bounded, ordered record of the names of the sessions whose estimate replies changed."""
 
     def __init__(self, size: int = JOURNAL_SIZE) -> None:
         self._lock = threading.Lock()    # the count and the entries move together
-        self._entries: collections.deque[Any] = collections.deque(maxlen=size)
+        self._entries: collections.deque[str] = collections.deque(maxlen=size)
         self._count = 0
 
     @property
@@ -54,14 +54,14 @@ class ChangeJournal:
         """How many changes were noted so far (a reader's position)."""
         return self._count
 
-    def note(self, sessions: Sequence[Any]) -> None:
-        """``sessions`` changed (each once or more; call after the change)."""
+    def note(self, names: Sequence[str]) -> None:
+        """The sessions ``names`` changed (each once or more; call after the change)."""
         with self._lock:
-            self._entries.extend(sessions)
-            self._count += len(sessions)
+            self._entries.extend(names)
+            self._count += len(names)
 
-    def since(self, cursor: int) -> tuple[int, list[Any] | None]:
-        """``(cursor now, the sessions noted after cursor, oldest first)``; None instead of
+    def since(self, cursor: int) -> tuple[int, list[str] | None]:
+        """``(cursor now, the names noted after cursor, oldest first)``; None instead of
         the list when more were noted than the journal keeps."""
         with self._lock:
             count = self._count

@@ -142,7 +142,7 @@ def estimate_bundle(sessions: Sequence[Session], daemon_id: str, max_age: float 
     costs one join and one ``reply`` instead of 1 000 replies (each of which gives
     the GIL back and waits to take it again while ingest runs).
     """
-    if replies is None:             # else the caller's: fresh for max_age (.wildcards)
+    if replies is None:             # else the caller's (exact ones: .wildcards)
         replies = cached_replies(sessions, daemon_id, max_age)
     if fmt == "json":
         return wire.encode_json({

@@ -187,9 +187,9 @@ class Session:
         self.reply_cache: CachedReply | None = None  # the last reply built (replies.py)
         self.state_bytes = 0           # estimator state size at creation (limits)
         self.source: dict[str, str] | None = None  # {source, source_format}: service/sources.py
-        #: told ``(self,)`` after each change to what the estimate reply says (the
+        #: told ``(name,)`` after each change to what the estimate reply says (the
         #: registry's change journal, :mod:`.journal`); the ingest pass tells it itself
-        self.on_change: Callable[[Sequence[Session]], None] | None = None
+        self.on_change: Callable[[Sequence[str]], None] | None = None
 
     # ------------------------------------------------------------------ ingest
     def position(self, pub: str | None, seq: int | None, n: int) -> int | None:
@@ -282,7 +282,7 @@ class Session:
         """Tell :attr:`on_change` that the estimate reply changed (after the change)."""
         note = self.on_change
         if note is not None:
-            note((self,))
+            note((self.name,))
 
     # ------------------------------------------------------------------- reads
     def stream_info(self) -> dict[str, Any]:

@@ -41,7 +41,7 @@ class _Set:
         self.sessions = sessions        # the registry's shared match list (identity = generation)
         self.replies = replies
         self.cursor = cursor
-        self.index: dict[Session, int] | None = None    # built at the first refresh
+        self.index: dict[str, int] | None = None    # name -> position, at the first refresh
 
 
 class WildcardReplies:
@@ -80,14 +80,14 @@ class WildcardReplies:
             self.builds += 1
             return list(replies)
 
-    def _refresh(self, found: _Set, changed: list[Session]) -> None:
+    def _refresh(self, found: _Set, changed: list[str]) -> None:
         self.refreshes += 1
         if not changed:
             return
         index = found.index
         if index is None:
-            index = found.index = {s: i for i, s in enumerate(found.sessions)}
-        hits = sorted({i for s in changed if (i := index.get(s)) is not None})
+            index = found.index = {s.name: i for i, s in enumerate(found.sessions)}
+        hits = sorted({i for name in changed if (i := index.get(name)) is not None})
         if not hits:
             return
         sessions = found.sessions

@@ -143,7 +143,7 @@ def test_the_ingest_pass_notes_each_unit_before_its_next_pause():
         noted = journal.since(start)[1]
         assert noted is not None
         updated = {s.name for s in d.registry.sessions() if s.version}
-        at_pauses.append((updated, {s.name for s in noted}))
+        at_pauses.append((updated, set(noted)))
 
     d.ingest._yield = pause
     d.ingest.process(batch)
@@ -152,7 +152,8 @@ def test_the_ingest_pass_notes_each_unit_before_its_next_pause():
         assert updated <= noted
     assert any(updated for updated, _ in at_pauses)  # pauses between units, not only before
     _, noted = journal.since(start)
-    assert sorted({s.name for s in noted}) == sorted(touched)
+    assert sorted(set(noted)) == sorted(touched)
+    assert all(type(n) is str for n in noted)     # names: no deleted session kept alive
 
 
 def test_the_journal_counts_every_note_from_several_threads():
