@@ -14,10 +14,11 @@ since its reply was checked, so its reply is still exact.
 A query of 1 000 sessions where five changed checks five, not 1 000 (~0.85 ms
 of cold-cache look-ups in a busy daemon, :mod:`.journal`). When the sessions
 that match change (a create or a delete: :meth:`.Registry.matching_keys`
-gives new lists), or the journal has forgotten the changes since the cursor,
-all the sessions are checked once, as before. ``max_age`` and ``history``
-queries do not come here: a young cached reply is good for ``max_age`` but
-not for an exact query.
+gives new lists), or more changes were noted since the cursor than the
+wildcard has sessions (or the journal has forgotten some), all the sessions
+are checked once, as before: reading the journal would cost more.
+``max_age`` and ``history`` queries do not come here: a young cached reply
+is good for ``max_age`` but not for an exact query.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ class WildcardReplies:
         self._max_sets = max_sets
         self._sets: dict[str, _Set] = {}
         self._lock = threading.Lock()    # one refresh at a time (handlers on several threads)
-        self.builds = 0       # full checks: a new wildcard, a changed match, a lost cursor
+        self.builds = 0       # full checks: a new wildcard or match, more changes than sessions
         self.refreshes = 0    # queries answered by checking the journal's sessions only
         self.checked = 0      # sessions checked by those refreshes
 
@@ -66,7 +67,10 @@ class WildcardReplies:
             return None
         with self._lock:
             found = self._sets.get(key_expr)
-            if found is not None and found.sessions is sessions:
+            # more changes noted than the wildcard has sessions (busy sessions, rare
+            # polls): reading them would cost more than the full check below
+            if (found is not None and found.sessions is sessions
+                    and self._journal.cursor - found.cursor <= len(sessions)):
                 cursor, changed = self._journal.since(found.cursor)
                 if changed is not None:
                     self._refresh(found, changed)

@@ -173,3 +173,21 @@ def test_the_journal_counts_every_note_from_several_threads():
     assert count == start + 6000 and noted is not None and len(noted) == 6000
     for tag in "abc":                                # each thread's notes in its order
         assert [x for x in noted if x[0] == tag] == [f"{tag}{i}" for i in range(2000)]
+
+
+def test_more_changes_than_sessions_is_a_full_check_without_reading_the_journal():
+    d = _daemon(4)
+    wc = WildcardReplies(d.registry.journal, "wild-test")
+    _exact(d, wc)
+    d.registry.journal.note(["w/s00"] * 5)           # 5 notes for a wildcard of 4
+    read = []
+    since = d.registry.journal.since
+    d.registry.journal.since = lambda c: read.append(c) or since(c)   # type: ignore[method-assign]
+    d.registry.get("w/s00").count_error("bad_width")
+    sessions, replies = _exact(d, wc)
+    _assert_current(sessions, replies)
+    assert (wc.builds, wc.refreshes, read) == (2, 0, [])
+    d.registry.get("w/s01").count_error("bad_width")  # 1 change: read from the journal
+    sessions, replies = _exact(d, wc)
+    _assert_current(sessions, replies)
+    assert (wc.builds, wc.refreshes, wc.checked, len(read)) == (2, 1, 1, 1)
