@@ -106,18 +106,12 @@ def cached_replies(sessions: Sequence[Session], daemon_id: str, max_age: float =
     again.
     """
     out: list[CachedReply | None] = [s.reply_cache for s in sessions]
-    # one comprehension per case and no call per session (Session.tag inlined): 1 000
-    # sessions are checked in ~0.25 ms, against ~0.45 ms for a loop calling _young and
-    # tag; in a busy daemon, every stretch of the GIL held past its 0.5 ms switch
-    # interval also lets a loop in before the replies go
-    if max_age > 0.0:
-        # the age first: a young reply needs no tag (max_age polls of many sessions)
-        oldest = time.monotonic() - max_age
-        stale = [i for i, (s, c) in enumerate(zip(sessions, out, strict=True))
-                 if c is None or (c.built < oldest and c.tag != s.tag())]
-    else:
-        stale = [i for i, (s, c) in enumerate(zip(sessions, out, strict=True))
-                 if c is None or c.tag != (s.version, s.stream["messages"], s.stream["errors"])]
+    # one comprehension (1 000 sessions: ~0.5 ms here); a repeated exact wildcard checks
+    # only the sessions that changed (.wildcards). The age first: a young reply needs
+    # no tag (max_age polls of many sessions); without max_age, every tag is compared
+    oldest = time.monotonic() - max_age if max_age > 0.0 else float("inf")
+    stale = [i for i, (s, c) in enumerate(zip(sessions, out, strict=True))
+             if c is None or (c.built < oldest and c.tag != s.tag())]
     if stale:
         for chunk in pass_chunks([sessions[i] for i in stale]):
             if len(chunk) > 1:
