@@ -1,24 +1,18 @@
-"""The samples hot path: zenoh's FIFO channel -> one worker applying batches.
+"""The samples hot path: zenoh's FIFO channels -> one worker applying batches.
 
-The worker's wildcard samples subscriber hands every sample to a bounded
-zenoh ``FifoChannel`` in Rust, so receiving a sample never needs the GIL
-(a Python callback per sample did: at 50k messages/s its thread fought the
-worker and the queryables for the interpreter). One worker thread pulls the
-channel in bulk with ``try_recv``. When the channel is full, zenoh's
-reception waits, which back-pressures ``BLOCK`` publishers through TCP:
-nothing is dropped, and memory is bounded by ``max_channel_messages``
-samples in the channel plus ``max_pending_bytes`` in the worker's pass.
+The samples subscribers hand every sample to a bounded zenoh ``FifoChannel``
+in Rust, so receiving one never needs the GIL. One worker thread pulls the
+channels in bulk with ``try_recv``. When a channel is full, zenoh's reception
+waits, which back-pressures ``BLOCK`` publishers through TCP: nothing is
+dropped, and memory is bounded by ``max_channel_messages`` samples in the
+channel plus ``max_pending_bytes`` in the worker's pass.
 
-For every session the worker checks each message on its own (the schema
-through :func:`frisch.wire.parse_samples`, which leaves the raw form as
-bytes; then width and sequence numbers), then joins the rows of that session's valid messages
-into one array and makes one ``estimator.update`` call. numpy's per-call
-overhead (a few µs) is paid once per group, not once per message.
-
-Every kind gives the same estimate for any split of a stream into batches
-(the conformance suite checks it), so grouping does not change results beyond
-rounding. When a group is rejected (a NaN in one message, say), the worker
-applies its messages one by one, so only the bad message is refused. Order
+A pass groups its messages by key, checks and decodes them (one block per
+publisher's run in the clients' layout, :mod:`.batches`) and makes one update
+per session (stacked across sessions where the kind has ``update_many``).
+Every kind gives the same estimate for any split of a stream (the conformance
+suite checks it), so grouping changes nothing beyond rounding; a rejected
+group is applied message by message, so only the bad one is refused. Order
 within a session is kept, because there is only one worker.
 """
 
@@ -104,7 +98,7 @@ class IngestWorker:
         self.max_pending_bytes = limits.max_pending_bytes
         self._subscribers: list[Any] = []
         self._sources: list[Any] = []   # the samples subscribers' channels (zenoh Handlers)
-        self._carry: tuple[str, bytes] | None = None   # pulled, kept for the next pass
+        self._carry: tuple[zenoh.KeyExpr, bytes] | None = None   # pulled, kept for the next pass
 
     def start(self, z: zenoh.Session) -> None:
         """Subscribe to the samples of the names this daemon owns and start the thread.
@@ -158,50 +152,58 @@ class IngestWorker:
         of payload (always at least one message). A sample pulled past a bound
         is carried to the next pass and counted in ``waits``. Returns True when
         a bound was hit (more is waiting).
+        A queued key is the sample's ``zenoh.KeyExpr`` (it hashes and compares as
+        its string): :meth:`process` makes the ``str`` once per key of a pass.
         """
         sources = self._sources
-        at = 0                     # the source being drained; the next when it is empty
         q = self.queue
+        append = q.append
         map_first = _MAP_FIRST
         pause = self.handoff.pause
         room = MAX_DRAIN - len(q)
         budget = self.max_pending_bytes - (self.bytes_in - self.bytes_out)
         taken = 0
-        item = self._carry
-        self._carry = None
         full = False
         last_yield = time.perf_counter()
-        while True:
-            if not room & 31:
-                last_yield = pause(last_yield, YIELD_EVERY)   # a query: let it run, or answer it
-            if item is None:
-                if at >= len(sources):
-                    break
-                try:
-                    sample = sources[at].try_recv()
-                except Exception:                 # undeclared and drained: closed
-                    del sources[at]
-                    continue
-                if sample is None:
-                    at += 1
-                    continue
-                data = sample.payload.to_bytes()
-                if data and data[0] in map_first:    # msgpack: the encoding is never read
-                    item = (str(sample.key_expr), data)
-                else:                             # not msgpack: JSON or CSV text?
-                    data = TextPayload(data)
-                    data.encoding = str(sample.encoding)
-                    item = (str(sample.key_expr), data)
-            size = len(item[1])
-            if room <= 0 or (taken + size > budget and (q or taken)):
-                self._carry = item
+        item, self._carry = self._carry, None
+        if item is not None:          # pulled past a bound last pass: it comes first
+            if room <= 0 or (len(item[1]) > budget and q):
+                self._carry, full = item, True
                 self.waits += 1
-                full = True
-                break
-            q.append(item)
-            taken += size
-            room -= 1
-            item = None
+            else:
+                append(item)
+                taken, room = len(item[1]), room - 1
+        at = 0                     # the source being drained; the next when it is empty
+        while not full and at < len(sources):
+            try_recv = sources[at].try_recv
+            at += 1
+            while True:
+                if not room & 31:
+                    last_yield = pause(last_yield, YIELD_EVERY)  # a query: run or answer it
+                try:
+                    sample = try_recv()
+                except Exception:                 # undeclared and drained: closed
+                    at -= 1
+                    del sources[at]
+                    break
+                if sample is None:
+                    break
+                data = sample.payload.to_bytes()
+                size = len(data)
+                if data and data[0] in map_first:    # msgpack: the encoding is never read
+                    item = (sample.key_expr, data)
+                else:                             # not msgpack: JSON or CSV text?
+                    text = TextPayload(data)
+                    text.encoding = str(sample.encoding)
+                    item = (sample.key_expr, text)
+                if room <= 0 or (taken + size > budget and (q or taken)):
+                    self._carry = item
+                    self.waits += 1
+                    full = True
+                    break
+                append(item)
+                taken += size
+                room -= 1
         if len(sources) > 1:
             sources.append(sources.pop(0))   # the next pass starts with another: none starves
         self.bytes_in += taken
@@ -278,7 +280,7 @@ class IngestWorker:
             self.bytes_out += size
 
     # ------------------------------------------------------------------ work
-    def process(self, batch: list[tuple[str, bytes]]) -> None:
+    def process(self, batch: list[tuple[str | zenoh.KeyExpr, bytes]]) -> None:
         """One pass: ``batch`` grouped by key (order kept per key), then one update per session.
 
         A key's messages that are one publisher's consecutive run in the
@@ -289,7 +291,7 @@ class IngestWorker:
         lookup = reg.by_samples_key
         groups: dict[Session, list[wire.Samples]] = {}
         reg.counters["messages"] += len(batch)
-        by_key: dict[str, list[bytes]] = {}
+        by_key: dict[str | zenoh.KeyExpr, list[bytes]] = {}
         from_sources: list[SourcePayload] = []
         source_type = SourcePayload
         pause = self._yield
@@ -305,8 +307,9 @@ class IngestWorker:
             else:
                 same.append(payload)
         self._yielded = time.perf_counter()
-        for key, payloads in by_key.items():
+        for keyexpr, payloads in by_key.items():
             self._yield()
+            key = str(keyexpr)                # once per key: _pull queues zenoh's KeyExpr
             sess = lookup(key)
             if sess is None:
                 self._unknown(key, len(payloads))

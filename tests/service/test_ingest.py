@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
+import zenoh
 
 from frisch import estimators, wire
 from frisch.estimators.checks import assert_close, assert_same_state
 from frisch.service import Daemon, DaemonConfig
-from frisch.service.ingest import PUBLISH_EVERY
+from frisch.service import ingest as ingest_module
+from frisch.service.ingest import PUBLISH_EVERY, TextPayload
 from tests.e2e_support import running_daemon
 
 KEY = "frisch/g/x/@samples"
@@ -218,3 +220,81 @@ def test_a_long_pass_is_published_a_slice_of_sessions_at_a_time():
                       for i in range(count)])
     assert seen == [(PUBLISH_EVERY, PUBLISH_EVERY), (PUBLISH_EVERY, 2 * PUBLISH_EVERY),
                     (5, count)]
+
+
+class _Sample:
+    """What ``IngestWorker._pull`` reads of a ``zenoh.Sample``, built from real zenoh types."""
+
+    def __init__(self, key: str, data: bytes, encoding: zenoh.Encoding = zenoh.Encoding.ZENOH_BYTES
+                 ) -> None:
+        self.key_expr = zenoh.KeyExpr(key)
+        self.payload = zenoh.ZBytes(data)
+        self.encoding = encoding
+
+
+class _Channel:
+    """A ``FifoChannel``'s ``try_recv``: the samples in order, then None, or closed (raises)."""
+
+    def __init__(self, samples: list[_Sample], closed: bool = False) -> None:
+        self.samples = list(samples)
+        self.closed = closed
+
+    def try_recv(self) -> _Sample | None:
+        if self.samples:
+            return self.samples.pop(0)
+        if self.closed:
+            raise zenoh.ZError("channel closed")
+        return None
+
+
+def test_pull_keeps_bounds_order_carry_and_rotation(monkeypatch):
+    monkeypatch.setattr(ingest_module, "MAX_DRAIN", 40)
+    d = _daemon()
+    d.registry.add("g/y", "bbrf", {"n": 3, "m": 20})
+    w = d.ingest
+    rows = _rows(60, 7)
+    a = [_Sample(KEY, wire.encode_samples(rows[i:i + 1], pub="a", seq=i)) for i in range(50)]
+    other = "frisch/g/y/@samples"
+    b = [_Sample(other, wire.encode_samples(rows[i:i + 1], pub="b", seq=i)) for i in range(10)]
+    text = _Sample(other, b'{"rows": [[1.5, 2.5, 3.5]]}', zenoh.Encoding.APPLICATION_JSON)
+    w._sources = [_Channel(a), _Channel(b + [text]), _Channel([], closed=True)]
+    assert w._pull() is True                      # 40 taken, the 41st carried
+    assert len(w.queue) == 40 and w.waits == 1 and w.pending() == 41
+    assert [p for _, p in w.queue] == [s.payload.to_bytes() for s in a[:40]]
+    assert all(isinstance(k, zenoh.KeyExpr) and k == KEY for k, _ in w.queue)
+    assert w.bytes_in == sum(len(p) for _, p in w.queue)
+    w.queue.clear()
+    w.bytes_out = w.bytes_in
+    assert w._pull() is False                     # the carried one first, then the rest
+    got = list(w.queue)
+    first = [s.payload.to_bytes() for s in b] + [text.payload.to_bytes()]
+    # the pass started with the channel after the first (rotation), the carry before it
+    assert [p for _, p in got] == [a[40].payload.to_bytes()] + first + [
+        s.payload.to_bytes() for s in a[41:]]
+    assert type(got[11][1]) is TextPayload and got[11][1].encoding == "application/json"
+    assert len(w._sources) == 2                   # the closed channel is dropped
+    # the pulled KeyExpr keys give the same state as str keys
+    ref = _daemon()
+    ref.registry.add("g/y", "bbrf", {"n": 3, "m": 20})
+    ref.ingest.process([(str(k), p) for k, p in got])
+    w.process(got)
+    for name in ("g/x", "g/y"):
+        mine, theirs = w.registry.get(name), ref.registry.get(name)
+        assert_same_state(mine.estimator.state(), theirs.estimator.state())
+        assert mine.stream == theirs.stream and mine.errors == theirs.errors
+    assert w.registry.get("g/x").stream["samples"] == 10     # the second pass's
+    assert w.registry.get("g/y").stream["samples"] == 11     # the JSON row too
+
+
+def test_pull_stops_at_the_byte_budget_but_takes_one_message():
+    d = _daemon()
+    w = d.ingest
+    big = [_Sample(KEY, wire.encode_samples(_rows(30, 8), pub="p", seq=30 * i)) for i in range(3)]
+    w.max_pending_bytes = len(big[0].payload.to_bytes()) // 2    # smaller than one message
+    w._sources = [_Channel(big)]
+    assert w._pull() is True and len(w.queue) == 1 and w.waits == 1   # always one
+    assert w._pull() is True and len(w.queue) == 1 and w.waits == 2   # nothing fits: carried
+    w.queue.clear()
+    w.bytes_out = w.bytes_in
+    assert w._pull() is True and len(w.queue) == 1
+    assert w.queue[0][1] == big[1].payload.to_bytes()
