@@ -152,6 +152,7 @@ class IngestWorker:
         of payload (always at least one message). A sample pulled past a bound
         is carried to the next pass and counted in ``waits``. Returns True when
         a bound was hit (more is waiting).
+
         A queued key is the sample's ``zenoh.KeyExpr`` (it hashes and compares as
         its string): :meth:`process` makes the ``str`` once per key of a pass.
         """
