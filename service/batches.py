@@ -35,7 +35,10 @@ if TYPE_CHECKING:
     from .session import Session
 
 MAX_GROUP_ROWS = 200_000    # rows joined into one update
-STACK = 32      # sessions per update_many call (stacked_updates): bounds how long locks are held
+#: sessions per update_many call, the default of ``stacked_updates``: it bounds how long
+#: locks are held and how long a pass goes without a pause for queries (at 32, a fourth
+#: of a ``monitoring`` pass went in stretches over 1 ms; at 16, an eighth; docs/figures.md)
+STACK = 16
 RUN_MIN = 8     # payloads of one key tried as one run: below, one by one is cheaper
 
 

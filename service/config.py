@@ -24,6 +24,8 @@ from typing import Any
 
 from frisch import wire
 
+from .batches import STACK
+
 
 class ConfigError(ValueError):
     """An invalid daemon configuration; the message names the key."""
@@ -152,7 +154,7 @@ class DaemonConfig:
     multicast_scouting: bool = False
     demo: bool = False
     switch_interval: float = 0.0005  # seconds: CPython GIL switch interval (default 0.005)
-    stacked_updates: int = 32       # sessions updated together (Estimator.update_many); 1: alone
+    stacked_updates: int = STACK    # sessions updated together (Estimator.update_many); 1: alone
     inline_queries: bool = True     # @estimate queries answered by the loops at their pauses
     malloc_trim_interval: float = 10.0  # seconds between glibc malloc_trim(0) calls; 0: off
     limits: Limits = dataclasses.field(default_factory=Limits)
