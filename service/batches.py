@@ -37,7 +37,7 @@ if TYPE_CHECKING:
 MAX_GROUP_ROWS = 200_000    # rows joined into one update
 #: sessions per update_many call, the default of ``stacked_updates``: it bounds how long
 #: locks are held and how long a pass goes without a pause for queries (at 32, a fourth
-#: of a ``monitoring`` pass went in stretches over 1 ms; at 16, an eighth; docs/figures.md)
+#: of a ``monitoring`` pass went in stretches over 1 ms; at 16, 13-21 %; docs/figures.md)
 STACK = 16
 RUN_MIN = 8     # payloads of one key tried as one run: below, one by one is cheaper
 
